@@ -1,0 +1,56 @@
+"""Slope limiters for the piecewise-linear reconstruction (MODEL.md §5.2).
+
+Every limiter has one signature, ``limited_difference(backward, forward) -> real``: it takes the
+backward and forward differences of a cell value and returns the limited difference across the
+cell, so a face value is ``u +- 0.5 * limited_difference(u - u_left, u_right - u)``. They are
+interchangeable at kernel-build time; the choice never becomes a per-cell branch.
+"""
+
+from __future__ import annotations
+
+import warp as wp
+
+LIMITERS = ("first_order", "minmod", "generalized_minmod", "mc")
+
+
+def make_limiter(real, kind: str, theta: float = 1.5):
+    """Return the ``@wp.func`` limiter ``kind`` for floating type ``real``.
+
+    - ``first_order``: zero slope (piecewise-constant, first-order scheme).
+    - ``minmod``: the paper's choice, minmod(a, b) (most diffusive TVD limiter).
+    - ``generalized_minmod``: minmod(theta a, (a + b)/2, theta b), theta in [1, 2]
+      (theta = 1 is minmod, theta = 2 is MC); Kurganov & Tadmor (2000).
+    - ``mc``: monotonised central, minmod(2a, (a + b)/2, 2b) (van Leer 1977).
+    """
+    if kind not in LIMITERS:
+        raise ValueError(f"limiter {kind!r} is not one of {', '.join(LIMITERS)}")
+    theta_r = real(theta if kind == "generalized_minmod" else 2.0)
+
+    @wp.func
+    def first_order(backward: real, forward: real) -> real:
+        return real(0.0)
+
+    @wp.func
+    def minmod(backward: real, forward: real) -> real:
+        if backward * forward <= real(0.0):
+            return real(0.0)
+        if wp.abs(backward) < wp.abs(forward):
+            return backward
+        return forward
+
+    @wp.func
+    def three_point(backward: real, forward: real) -> real:
+        # minmod(theta*a, (a+b)/2, theta*b)
+        if backward * forward <= real(0.0):
+            return real(0.0)
+        central = real(0.5) * (backward + forward)
+        mag = wp.min(wp.min(theta_r * wp.abs(backward), theta_r * wp.abs(forward)), wp.abs(central))
+        if central > real(0.0):
+            return mag
+        return -mag
+
+    if kind == "first_order":
+        return first_order
+    if kind == "minmod":
+        return minmod
+    return three_point

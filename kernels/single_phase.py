@@ -1,0 +1,556 @@
+"""Single-phase kernels: dry granular (Savage-Hutter + Coulomb) and fluid (shallow water) on a DEM.
+
+MODEL.md §10, with the geometry of §3.3 (graph parameterisation xi = X, eta = Y), the central
+scheme of §5 and the corrections of §9 (findings 1, 5, 6, 14, 15, 16).
+
+State per cell (conservative, per unit d xi d eta): ``q = J h`` (h normal depth),
+``mx = J h v_X`` and ``my = J h v_Y`` (horizontal components of the bed-tangent velocity).
+All arrays are padded by ``GHOST`` cells on every side and indexed ``[j, i]`` (row = Y).
+
+Discretisation in one sentence per term (derivations in docs/NUMERICS.md):
+
+* The free-surface-like variable ``w = zc + c h`` is reconstructed (``zc`` is the mean of the
+  cell's four face beds), so a state with ``w`` constant gives identical states on both sides of
+  every face: no numerical diffusion at rest (Kurganov & Petrova 2007, MODEL §9 finding 6 (ii)).
+* Mass and advective momentum fluxes use each side's own geometry and are single-valued, so mass
+  is conserved to round-off.  The mass diffusion acts on jumps of ``w`` (KP 2007).
+* Pressure and gravity are discretised per cell with the cell's own metric
+  ``J A`` and ``c``:  ``-J A_{alpha i} [ (P_+ - P_-) + g hbar (z_+ - z_-) ] / Delta_alpha``, with
+  face pressures ``P = K g (c h)^2 / (2 c_j)`` from both sides of the face.  For ``w`` constant
+  and ``K = 1`` the bracket vanishes identically on any terrain (the exact well-balanced state of
+  the energy-consistent "potential" form, MODEL §9 finding 6 (iv)).  The paper's conservative
+  pressure differs from it by ``+K g J A (h^2/2) grad c``, added as a source when
+  ``pressure_form == "conservative"`` (then exact at rest wherever c is constant, e.g. planes).
+* At a face the inner side cannot reach (``w`` below the face bed) the depth is zero and the
+  gravity source uses the water level instead of the bed there, so shorelines stay at rest.
+* Coulomb friction is applied by clipping the Euler sub-step momentum (MODEL §5.5, §9 finding 14);
+  a face between two cells that friction holds (or that are dry) gets no numerical diffusion
+  (static-face rule, §9 finding 5).
+* Velocities are desingularised with a fixed depth, not a power of the grid spacing (§9 finding 1).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import warp as wp
+
+from .limiters import make_limiter
+
+GHOST = 2
+
+
+@dataclass(frozen=True)
+class SinglePhaseOptions:
+    """Everything that changes the generated code. One compiled module per distinct value."""
+
+    precision: str = "float32"  # "float32" | "float64"
+    model: str = "granular"  # "granular" | "fluid"
+    limiter: str = "minmod"
+    theta: float = 1.5
+    flux: str = "kt"  # "kt" | "central_upwind"
+    curvature: bool = True
+    pressure_form: str = "conservative"  # "conservative" | "potential"
+    earth_pressure: str = "hydrostatic"  # "hydrostatic" | "savage_hutter"
+    fluid_friction: str = "none"  # "none" | "manning" | "navier"
+    static_face_rule: bool = True
+
+
+_CACHE: dict[SinglePhaseOptions, object] = {}
+
+
+def build_single_phase(options: SinglePhaseOptions):
+    """Return (and cache per process) the kernels specialised for ``options``."""
+    if options not in _CACHE:
+        _CACHE[options] = _build(options)
+    return _CACHE[options]
+
+
+def _build(opt: SinglePhaseOptions):
+    real = wp.float64 if opt.precision == "float64" else wp.float32
+    limited = make_limiter(real, opt.limiter, opt.theta)
+    granular = opt.model == "granular"
+    use_curvature = opt.curvature
+    conservative_pressure = opt.pressure_form == "conservative"
+    savage_hutter = opt.earth_pressure == "savage_hutter"
+    central_upwind = opt.flux == "central_upwind"
+    manning = opt.fluid_friction == "manning" and not granular
+    navier = opt.fluid_friction == "navier" and not granular
+    static_rule = opt.static_face_rule and granular
+    G = GHOST
+    vec5 = wp.types.vector(length=5, dtype=real)
+    ivec5 = wp.types.vector(length=5, dtype=wp.int32)
+
+    @wp.struct
+    class Params:
+        inv_dx: real
+        inv_dy: real
+        gravity: real
+        earth_pressure: real  # K for hydrostatic / fluid (1)
+        k_active: real
+        k_passive: real
+        k_speed: real  # the largest K, used in the wave-speed bound
+        tan_basal: real  # tan(delta_b)
+        dry_depth: real  # below this depth a cell is dry: no velocity, no sources
+        desing_depth4: real  # (desingularisation depth)^4
+        manning_g_n2: real  # g n_M^2
+        navier_k: real
+
+    # ---------------------------------------------------------------- point functions
+
+    @wp.func
+    def normal_c(zx: real, zy: real) -> real:
+        """c = n_Z = 1/J (MODEL §3.3)."""
+        return real(1.0) / wp.sqrt(real(1.0) + zx * zx + zy * zy)
+
+    @wp.func
+    def desingularised_velocity(h: real, hv: real, p: Params) -> real:
+        """v = sqrt(2) h (hv) / sqrt(h^4 + max(h^4, eps^4)), eps a fixed depth (MODEL §5.4, §9 finding 1)."""
+        h4 = h * h * h * h
+        return real(1.4142135623730951) * h * hv / wp.sqrt(h4 + wp.max(h4, p.desing_depth4))
+
+    @wp.func
+    def earth_pressure_coefficient(divergence: real, p: Params) -> real:
+        """Savage-Hutter K: active where the flow spreads (div v > 0), passive where it converges."""
+        if wp.static(savage_hutter):
+            if divergence > real(0.0):
+                return p.k_active
+            return p.k_passive
+        return p.earth_pressure
+
+    @wp.func
+    def curvature_kappa(vx: real, vy: real, zxx: real, zxy: real, zyy: real, c: real) -> real:
+        """kappa(v) = -c (z_XX v_X^2 + 2 z_XY v_X v_Y + z_YY v_Y^2) (MODEL §3.3, A5)."""
+        return -c * (zxx * vx * vx + real(2.0) * zxy * vx * vy + zyy * vy * vy)
+
+    @wp.func
+    def reconstruct(
+        h_m: real, h_0: real, h_p: real,
+        c_m: real, c_0: real, c_p: real,
+        dplus_m: real, dminus_0: real, dplus_0: real, dminus_p: real,
+        vn_m: real, vn_0: real, vn_p: real,
+        vt_m: real, vt_0: real, vt_p: real,
+    ):
+        """Face states of the centre cell on its minus and plus faces along one direction.
+
+        Reconstructs w = zc + c h relative to the centre cell's bed zc_0 (the bed offsets d are
+        face bed minus cell bed, so zc_p - zc_0 = dplus_0 - dminus_p), and the velocity
+        components.  Returns (h_minus, h_plus, bed_minus, bed_plus, vn_minus, vn_plus,
+        vt_minus, vt_plus): depths with the centre cell's c, and the bed offsets the gravity
+        source uses (the water level where the face is out of reach).
+        """
+        w0 = c_0 * h_0
+        wm = (dminus_0 - dplus_m) + c_m * h_m
+        wp_ = (dplus_0 - dminus_p) + c_p * h_p
+        slope = limited(w0 - wm, wp_ - w0)
+        w_minus = w0 - real(0.5) * slope
+        w_plus = w0 + real(0.5) * slope
+        h_minus = (w_minus - dminus_0) / c_0
+        h_plus = (w_plus - dplus_0) / c_0
+        bed_minus = dminus_0
+        bed_plus = dplus_0
+        if h_0 <= real(0.0):
+            h_minus = real(0.0)
+            h_plus = real(0.0)
+        if h_minus <= real(0.0):
+            h_minus = real(0.0)
+            bed_minus = wp.min(w_minus, dminus_0)
+        if h_plus <= real(0.0):
+            h_plus = real(0.0)
+            bed_plus = wp.min(w_plus, dplus_0)
+        svn = limited(vn_0 - vn_m, vn_p - vn_0)
+        svt = limited(vt_0 - vt_m, vt_p - vt_0)
+        vn_minus = vn_0 - real(0.5) * svn
+        vn_plus = vn_0 + real(0.5) * svn
+        vt_minus = vt_0 - real(0.5) * svt
+        vt_plus = vt_0 + real(0.5) * svt
+        if h_minus == real(0.0):
+            vn_minus = real(0.0)
+            vt_minus = real(0.0)
+        if h_plus == real(0.0):
+            vn_plus = real(0.0)
+            vt_plus = real(0.0)
+        return h_minus, h_plus, bed_minus, bed_plus, vn_minus, vn_plus, vt_minus, vt_plus
+
+    @wp.func
+    def face_flux(
+        hL: real, vnL: real, vtL: real, cL: real, jL: real, annL: real,
+        hR: real, vnR: real, vtR: real, cR: real, jR: real, annR: real,
+        both_static: int, p: Params,
+    ):
+        """Numerical flux through one face, normal direction n, tangential t (x written once).
+
+        Returns (mass, normal momentum, tangential momentum, pressure moment S) where the
+        pressure each neighbour applies is K g S / (2 c_cell), S a weighted mean of (c h)^2.
+        KT: H = (F_L + F_R)/2 - a/2 (U_R - U_L); central-upwind (Kurganov-Noelle-Petrova 2001):
+        H = (a+ F_L - a- F_R)/(a+ - a-) + a+ a-/(a+ - a-) (U_R - U_L).  The mass jump is taken
+        in w (times J_f^2 = J_f / c_f) so that a lake at rest has no numerical diffusion.
+        """
+        qL = jL * hL
+        qR = jR * hR
+        sL = wp.sqrt(p.k_speed * p.gravity * annL * cL * hL)
+        sR = wp.sqrt(p.k_speed * p.gravity * annR * cR * hR)
+        xL = (cL * hL) * (cL * hL)
+        xR = (cR * hR) * (cR * hR)
+        jf = real(0.5) * (jL + jR)
+        dw = (cR * hR - cL * hL) * jf * jf
+        fL0 = qL * vnL
+        fR0 = qR * vnR
+        fL1 = fL0 * vnL
+        fR1 = fR0 * vnR
+        fL2 = fL0 * vtL
+        fR2 = fR0 * vtR
+        if wp.static(central_upwind):
+            ap = wp.max(wp.max(vnL + sL, vnR + sR), real(0.0))
+            am = wp.min(wp.min(vnL - sL, vnR - sR), real(0.0))
+            if wp.static(static_rule):
+                if both_static == 1:
+                    ap = real(0.0)
+                    am = real(0.0)
+            span = ap - am
+            if span <= real(1.0e-12):
+                return (real(0.5) * (fL0 + fR0), real(0.5) * (fL1 + fR1), real(0.5) * (fL2 + fR2),
+                        real(0.5) * (xL + xR))
+            wl = ap / span
+            wr = -am / span
+            d = ap * am / span
+            return (wl * fL0 + wr * fR0 + d * dw,
+                    wl * fL1 + wr * fR1 + d * (qR * vnR - qL * vnL),
+                    wl * fL2 + wr * fR2 + d * (qR * vtR - qL * vtL),
+                    wl * xL + wr * xR)
+        a = wp.max(wp.abs(vnL) + sL, wp.abs(vnR) + sR)
+        if wp.static(static_rule):
+            if both_static == 1:
+                a = real(0.0)
+        half_a = real(0.5) * a
+        return (real(0.5) * (fL0 + fR0) - half_a * dw,
+                real(0.5) * (fL1 + fR1) - half_a * (qR * vnR - qL * vnL),
+                real(0.5) * (fL2 + fR2) - half_a * (qR * vtR - qL * vtL),
+                real(0.5) * (xL + xR))
+
+    @wp.func
+    def cell_speed(h: real, vx: real, vy: real, zx: real, zy: real, p: Params) -> real:
+        """max(a_xi / dx, a_eta / dy) with a = |v| + sqrt(K g A_nn c h) (MODEL §5.3)."""
+        c = normal_c(zx, zy)
+        a11 = c * c * (real(1.0) + zy * zy)
+        a22 = c * c * (real(1.0) + zx * zx)
+        ax = wp.abs(vx) + wp.sqrt(p.k_speed * p.gravity * a11 * c * h)
+        ay = wp.abs(vy) + wp.sqrt(p.k_speed * p.gravity * a22 * c * h)
+        return wp.max(ax * p.inv_dx, ay * p.inv_dy)
+
+    # ---------------------------------------------------------------- one direction
+
+    @wp.func
+    def direction(
+        h: vec5, c: vec5,
+        jac: vec5, ann: vec5,
+        dminus: vec5, dplus: vec5,
+        vn: vec5, vt: vec5,
+        st: ivec5, k_cell: real, p: Params,
+    ):
+        """Flux differences and the pressure-gravity term of the centre cell along one direction.
+
+        Inputs are the 5 cells of the stencil (index 2 is the centre).  Returns
+        (d_mass, d_normal_momentum, d_tangential_momentum, pressure_gravity), each already
+        multiplied by Delta; the caller divides by the spacing.
+        """
+        # face states of cells 1, 2, 3 (only the faces around the centre cell are used)
+        hm1, hp1, bm1, bp1, vnm1, vnp1, vtm1, vtp1 = reconstruct(
+            h[0], h[1], h[2], c[0], c[1], c[2], dplus[0], dminus[1], dplus[1], dminus[2],
+            vn[0], vn[1], vn[2], vt[0], vt[1], vt[2])
+        hm2, hp2, bm2, bp2, vnm2, vnp2, vtm2, vtp2 = reconstruct(
+            h[1], h[2], h[3], c[1], c[2], c[3], dplus[1], dminus[2], dplus[2], dminus[3],
+            vn[1], vn[2], vn[3], vt[1], vt[2], vt[3])
+        hm3, hp3, bm3, bp3, vnm3, vnp3, vtm3, vtp3 = reconstruct(
+            h[2], h[3], h[4], c[2], c[3], c[4], dplus[2], dminus[3], dplus[3], dminus[4],
+            vn[2], vn[3], vn[4], vt[2], vt[3], vt[4])
+        # reconstructed depths are expressed with the reconstructing cell's c; fluxes need them
+        # as they are (each side's own geometry)
+        sm = st[1] * st[2]
+        sp = st[2] * st[3]
+        f0m, f1m, f2m, xm = face_flux(hp1, vnp1, vtp1, c[1], jac[1], ann[1],
+                                      hm2, vnm2, vtm2, c[2], jac[2], ann[2], sm, p)
+        f0p, f1p, f2p, xp = face_flux(hp2, vnp2, vtp2, c[2], jac[2], ann[2],
+                                      hm3, vnm3, vtm3, c[3], jac[3], ann[3], sp, p)
+        hbar = real(0.5) * (hm2 + hp2)
+        pressure_gravity = k_cell * p.gravity * (xp - xm) / (real(2.0) * c[2]) + p.gravity * hbar * (bp2 - bm2)
+        return f0p - f0m, f1p - f1m, f2p - f2m, pressure_gravity
+
+    # ---------------------------------------------------------------- kernels
+
+    @wp.func
+    def load_velocity(q: real, m: real, jac: real, p: Params) -> real:
+        return desingularised_velocity(q / jac, m / jac, p)
+
+    @wp.kernel(module="unique")
+    def stage(
+        q_in: wp.array2d(dtype=real), mx_in: wp.array2d(dtype=real), my_in: wp.array2d(dtype=real),
+        static_in: wp.array2d(dtype=wp.int32),
+        q_base: wp.array2d(dtype=real), mx_base: wp.array2d(dtype=real), my_base: wp.array2d(dtype=real),
+        zx: wp.array2d(dtype=real), zy: wp.array2d(dtype=real),
+        zxx: wp.array2d(dtype=real), zxy: wp.array2d(dtype=real), zyy: wp.array2d(dtype=real),
+        d_west: wp.array2d(dtype=real), d_east: wp.array2d(dtype=real),
+        d_south: wp.array2d(dtype=real), d_north: wp.array2d(dtype=real),
+        dt_arr: wp.array(dtype=wp.float64), base_weight: real, stage_weight: real, p: Params,
+        q_out: wp.array2d(dtype=real), mx_out: wp.array2d(dtype=real), my_out: wp.array2d(dtype=real),
+        static_out: wp.array2d(dtype=wp.int32),
+        speed_max: wp.array(dtype=real), with_speed: int,
+        negative_count: wp.array(dtype=wp.int32), negative_mass: wp.array(dtype=wp.float64),
+    ):
+        """One Euler sub-step U* = U_in + dt L(U_in), friction-clipped, then
+        U_out = base_weight U_base + stage_weight U* (SSP Runge-Kutta, MODEL §5.4)."""
+        jj, ii = wp.tid()
+        j = jj + G
+        i = ii + G
+        dt = real(dt_arr[0])
+
+        # ---- x stencil (row j, columns i-2..i+2)
+        hx = vec5()
+        cx = vec5()
+        jx = vec5()
+        ax = vec5()
+        dmx = vec5()
+        dpx = vec5()
+        vnx = vec5()
+        vtx = vec5()
+        stx = ivec5()
+        hy = vec5()
+        cy = vec5()
+        jy = vec5()
+        ay = vec5()
+        dmy = vec5()
+        dpy = vec5()
+        vny = vec5()
+        vty = vec5()
+        sty = ivec5()
+        for k in range(5):
+            # along x
+            ic = i + k - 2
+            gx = zx[j, ic]
+            gy = zy[j, ic]
+            c = normal_c(gx, gy)
+            jac = real(1.0) / c
+            cx[k] = c
+            jx[k] = jac
+            ax[k] = c * c * (real(1.0) + gy * gy)
+            hx[k] = q_in[j, ic] / jac
+            vnx[k] = load_velocity(q_in[j, ic], mx_in[j, ic], jac, p)
+            vtx[k] = load_velocity(q_in[j, ic], my_in[j, ic], jac, p)
+            dmx[k] = d_west[j, ic]
+            dpx[k] = d_east[j, ic]
+            stx[k] = static_in[j, ic]
+            # along y
+            jc = j + k - 2
+            gx = zx[jc, i]
+            gy = zy[jc, i]
+            c = normal_c(gx, gy)
+            jac = real(1.0) / c
+            cy[k] = c
+            jy[k] = jac
+            ay[k] = c * c * (real(1.0) + gx * gx)
+            hy[k] = q_in[jc, i] / jac
+            vny[k] = load_velocity(q_in[jc, i], my_in[jc, i], jac, p)
+            vty[k] = load_velocity(q_in[jc, i], mx_in[jc, i], jac, p)
+            dmy[k] = d_south[jc, i]
+            dpy[k] = d_north[jc, i]
+            sty[k] = static_in[jc, i]
+
+        c0 = cx[2]
+        jac0 = jx[2]
+        h0 = hx[2]
+        vx0 = vnx[2]
+        vy0 = vny[2]
+        zx0 = zx[j, i]
+        zy0 = zy[j, i]
+        k_cell = p.earth_pressure
+        if wp.static(savage_hutter):
+            divergence = real(0.5) * ((vnx[3] - vnx[1]) * p.inv_dx + (vny[3] - vny[1]) * p.inv_dy)
+            k_cell = earth_pressure_coefficient(divergence, p)
+
+        fq_x, fn_x, ft_x, pg_x = direction(hx, cx, jx, ax, dmx, dpx, vnx, vtx, stx, k_cell, p)
+        fq_y, fn_y, ft_y, pg_y = direction(hy, cy, jy, ay, dmy, dpy, vny, vty, sty, k_cell, p)
+        pg_x = pg_x * p.inv_dx
+        pg_y = pg_y * p.inv_dy
+
+        # J A (A = g^-1, MODEL §3.3): J A = c [[1 + zy^2, -zx zy], [-zx zy, 1 + zx^2]]
+        ja11 = c0 * (real(1.0) + zy0 * zy0)
+        ja12 = -c0 * zx0 * zy0
+        ja22 = c0 * (real(1.0) + zx0 * zx0)
+
+        rhs_q = -(fq_x * p.inv_dx + fq_y * p.inv_dy)
+        rhs_mx = -(fn_x * p.inv_dx + ft_y * p.inv_dy) - (ja11 * pg_x + ja12 * pg_y)
+        rhs_my = -(ft_x * p.inv_dx + fn_y * p.inv_dy) - (ja12 * pg_x + ja22 * pg_y)
+
+        wet = h0 > p.dry_depth
+        normal_load = c0  # (c - kappa)^+ per unit g, MODEL §3.3 / §9 finding 16
+        if wet:
+            if wp.static(conservative_pressure):
+                # paper's pressure: + K g J A (h^2/2) grad c beyond the potential form
+                dcx = real(0.5) * (cx[3] - cx[1]) * p.inv_dx
+                dcy = real(0.5) * (cy[3] - cy[1]) * p.inv_dy
+                coef = k_cell * p.gravity * real(0.5) * h0 * h0
+                rhs_mx += coef * (ja11 * dcx + ja12 * dcy)
+                rhs_my += coef * (ja12 * dcx + ja22 * dcy)
+            if wp.static(use_curvature):
+                kappa = curvature_kappa(vx0, vy0, zxx[j, i], zxy[j, i], zyy[j, i], c0) / p.gravity
+                kappa_eff = wp.min(kappa, c0)
+                normal_load = c0 - kappa_eff
+                # centrifugal part of J h g (c - kappa)^+ n_i; n = (-zx, -zy, 1) c
+                cf = p.gravity * jac0 * h0 * kappa_eff * c0
+                rhs_mx += cf * zx0
+                rhs_my += cf * zy0
+
+        q_star = q_in[j, i] + dt * rhs_q
+        mx_star = mx_in[j, i] + dt * rhs_mx
+        my_star = my_in[j, i] + dt * rhs_my
+
+        held = int(0)
+        if wp.static(granular):
+            # Coulomb friction by clipping (MODEL §5.5): stops, never reverses
+            friction = jac0 * p.tan_basal * p.gravity * h0 * wp.max(normal_load, real(0.0))
+            vz = zx0 * mx_star + zy0 * my_star
+            mag = wp.sqrt(mx_star * mx_star + my_star * my_star + vz * vz)
+            factor = real(0.0)
+            if mag > real(0.0):
+                factor = wp.max(real(0.0), real(1.0) - dt * friction / mag)
+            if factor == real(0.0):
+                held = 1
+            mx_star = mx_star * factor
+            my_star = my_star * factor
+        if wp.static(manning):
+            # point-implicit -J g n^2 |v| v / h^(1/3) (MODEL §10)
+            if h0 > p.dry_depth:
+                speed = wp.sqrt(vx0 * vx0 + vy0 * vy0 + (zx0 * vx0 + zy0 * vy0) * (zx0 * vx0 + zy0 * vy0))
+                damp = real(1.0) + dt * p.manning_g_n2 * speed / wp.pow(h0, real(4.0 / 3.0))
+                mx_star = mx_star / damp
+                my_star = my_star / damp
+        if wp.static(navier):
+            if h0 > p.dry_depth:
+                damp = real(1.0) + dt * p.navier_k / h0
+                mx_star = mx_star / damp
+                my_star = my_star / damp
+
+        q_new = base_weight * q_base[j, i] + stage_weight * q_star
+        mx_new = base_weight * mx_base[j, i] + stage_weight * mx_star
+        my_new = base_weight * my_base[j, i] + stage_weight * my_star
+
+        if q_new < real(0.0):
+            # positivity holds for CFL <= 1/4 (MODEL §9 finding 15): this is a logged assertion
+            wp.atomic_add(negative_count, 0, 1)
+            wp.atomic_add(negative_mass, 0, wp.float64(-q_new))
+            q_new = real(0.0)
+        if q_new / jac0 < p.dry_depth:
+            mx_new = real(0.0)
+            my_new = real(0.0)
+            held = 1
+        is_static = int(0)
+        if held == 1 and mx_new == real(0.0) and my_new == real(0.0):
+            is_static = 1
+        q_out[j, i] = q_new
+        mx_out[j, i] = mx_new
+        my_out[j, i] = my_new
+        static_out[j, i] = is_static
+        if with_speed == 1:
+            h_new = q_new / jac0
+            vxn = desingularised_velocity(h_new, mx_new / jac0, p)
+            vyn = desingularised_velocity(h_new, my_new / jac0, p)
+            wp.atomic_max(speed_max, 0, cell_speed(h_new, vxn, vyn, zx0, zy0, p))
+
+    @wp.kernel(module="unique")
+    def initial_speed(
+        q: wp.array2d(dtype=real), mx: wp.array2d(dtype=real), my: wp.array2d(dtype=real),
+        zx: wp.array2d(dtype=real), zy: wp.array2d(dtype=real), p: Params,
+        speed_max: wp.array(dtype=real),
+    ):
+        jj, ii = wp.tid()
+        j = jj + G
+        i = ii + G
+        c = normal_c(zx[j, i], zy[j, i])
+        jac = real(1.0) / c
+        h = q[j, i] / jac
+        vx = desingularised_velocity(h, mx[j, i] / jac, p)
+        vy = desingularised_velocity(h, my[j, i] / jac, p)
+        wp.atomic_max(speed_max, 0, cell_speed(h, vx, vy, zx[j, i], zy[j, i], p))
+
+    @wp.kernel(module="unique")
+    def fill_ghosts_x(
+        q: wp.array2d(dtype=real), mx: wp.array2d(dtype=real), my: wp.array2d(dtype=real),
+        static: wp.array2d(dtype=wp.int32), zx: wp.array2d(dtype=real), zy: wp.array2d(dtype=real),
+        nx: int, wall_west: int, wall_east: int,
+    ):
+        """West/east ghost columns: zero-gradient in (h, v) ("open") or mirrored walls."""
+        j, k = wp.tid()  # k in [0, 2G): first G are west, next G east
+        side = k / G
+        layer = k - side * G  # 0 = next to the interior
+        wall = wall_west
+        ig = G - 1 - layer
+        isrc = G
+        if side == 1:
+            wall = wall_east
+            ig = G + nx + layer
+            isrc = G + nx - 1
+        sign = real(1.0)
+        if wall == 1:
+            sign = real(-1.0)
+            if side == 0:
+                isrc = G + layer
+            else:
+                isrc = G + nx - 1 - layer
+        ratio = normal_c(zx[j, isrc], zy[j, isrc]) / normal_c(zx[j, ig], zy[j, ig])
+        q[j, ig] = q[j, isrc] * ratio
+        mx[j, ig] = sign * mx[j, isrc] * ratio
+        my[j, ig] = my[j, isrc] * ratio
+        static[j, ig] = static[j, isrc]
+
+    @wp.kernel(module="unique")
+    def fill_ghosts_y(
+        q: wp.array2d(dtype=real), mx: wp.array2d(dtype=real), my: wp.array2d(dtype=real),
+        static: wp.array2d(dtype=wp.int32), zx: wp.array2d(dtype=real), zy: wp.array2d(dtype=real),
+        ny: int, wall_south: int, wall_north: int,
+    ):
+        """South/north ghost rows (whole padded width, so corners are filled too)."""
+        k, i = wp.tid()
+        side = k / G
+        layer = k - side * G
+        wall = wall_south
+        jg = G - 1 - layer
+        jsrc = G
+        if side == 1:
+            wall = wall_north
+            jg = G + ny + layer
+            jsrc = G + ny - 1
+        sign = real(1.0)
+        if wall == 1:
+            sign = real(-1.0)
+            if side == 0:
+                jsrc = G + layer
+            else:
+                jsrc = G + ny - 1 - layer
+        ratio = normal_c(zx[jsrc, i], zy[jsrc, i]) / normal_c(zx[jg, i], zy[jg, i])
+        q[jg, i] = q[jsrc, i] * ratio
+        mx[jg, i] = mx[jsrc, i] * ratio
+        my[jg, i] = sign * my[jsrc, i] * ratio
+        static[jg, i] = static[jsrc, i]
+
+    return _Kernels(real=real, Params=Params, stage=stage, initial_speed=initial_speed,
+                    fill_ghosts_x=fill_ghosts_x, fill_ghosts_y=fill_ghosts_y)
+
+
+@dataclass(frozen=True)
+class _Kernels:
+    real: object
+    Params: object
+    stage: object
+    initial_speed: object
+    fill_ghosts_x: object
+    fill_ghosts_y: object
+
+
+def earth_pressure_coefficients(internal_friction_deg: float, basal_friction_deg: float):
+    """Savage-Hutter K_act/pass = 2 sec^2(phi) [1 -+ sqrt(1 - cos^2(phi)/cos^2(delta))] - 1 (MODEL §10)."""
+    phi = math.radians(internal_friction_deg)
+    delta = math.radians(basal_friction_deg)
+    root = math.sqrt(max(0.0, 1.0 - math.cos(phi) ** 2 / math.cos(delta) ** 2))
+    sec2 = 1.0 / math.cos(phi) ** 2
+    return 2.0 * sec2 * (1.0 - root) - 1.0, 2.0 * sec2 * (1.0 + root) - 1.0
