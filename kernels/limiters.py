@@ -6,14 +6,13 @@ cell, so a face value is ``u +- 0.5 * limited_difference(u - u_left, u_right - u
 interchangeable at kernel-build time; the choice never becomes a per-cell branch.
 """
 
-from __future__ import annotations
 
 import warp as wp
 
 LIMITERS = ("first_order", "minmod", "generalized_minmod", "mc")
 
 
-def make_limiter(real, kind: str, theta: float = 1.5):
+def make_limiter(real, kind: str, theta: float = 1.5, module=None):
     """Return the ``@wp.func`` limiter ``kind`` for floating type ``real``.
 
     - ``first_order``: zero slope (piecewise-constant, first-order scheme).
@@ -26,11 +25,11 @@ def make_limiter(real, kind: str, theta: float = 1.5):
         raise ValueError(f"limiter {kind!r} is not one of {', '.join(LIMITERS)}")
     theta_r = real(theta if kind == "generalized_minmod" else 2.0)
 
-    @wp.func
+    @wp.func(module=module)
     def first_order(backward: real, forward: real) -> real:
         return real(0.0)
 
-    @wp.func
+    @wp.func(module=module)
     def minmod(backward: real, forward: real) -> real:
         if backward * forward <= real(0.0):
             return real(0.0)
@@ -38,7 +37,7 @@ def make_limiter(real, kind: str, theta: float = 1.5):
             return backward
         return forward
 
-    @wp.func
+    @wp.func(module=module)
     def three_point(backward: real, forward: real) -> real:
         # minmod(theta*a, (a+b)/2, theta*b)
         if backward * forward <= real(0.0):

@@ -29,8 +29,8 @@ Discretisation in one sentence per term (derivations in docs/NUMERICS.md):
 * Velocities are desingularised with a fixed depth, not a power of the grid spacing (§9 finding 1).
 """
 
-from __future__ import annotations
 
+import hashlib
 import math
 from dataclasses import dataclass
 
@@ -69,7 +69,6 @@ def build_single_phase(options: SinglePhaseOptions):
 
 def _build(opt: SinglePhaseOptions):
     real = wp.float64 if opt.precision == "float64" else wp.float32
-    limited = make_limiter(real, opt.limiter, opt.theta)
     granular = opt.model == "granular"
     use_curvature = opt.curvature
     conservative_pressure = opt.pressure_form == "conservative"
@@ -79,10 +78,12 @@ def _build(opt: SinglePhaseOptions):
     navier = opt.fluid_friction == "navier" and not granular
     static_rule = opt.static_face_rule and granular
     G = GHOST
+    # one Warp module (one compile, cached on disk) per specialisation
+    module = "warpflow_single_phase_" + hashlib.sha1(repr(opt).encode()).hexdigest()[:12]
+    limited = make_limiter(real, opt.limiter, opt.theta, module=module)
     vec5 = wp.types.vector(length=5, dtype=real)
     ivec5 = wp.types.vector(length=5, dtype=wp.int32)
 
-    @wp.struct
     class Params:
         inv_dx: real
         inv_dy: real
@@ -97,20 +98,22 @@ def _build(opt: SinglePhaseOptions):
         manning_g_n2: real  # g n_M^2
         navier_k: real
 
+    Params = wp.struct(Params, module=module)
+
     # ---------------------------------------------------------------- point functions
 
-    @wp.func
+    @wp.func(module=module)
     def normal_c(zx: real, zy: real) -> real:
         """c = n_Z = 1/J (MODEL §3.3)."""
         return real(1.0) / wp.sqrt(real(1.0) + zx * zx + zy * zy)
 
-    @wp.func
+    @wp.func(module=module)
     def desingularised_velocity(h: real, hv: real, p: Params) -> real:
         """v = sqrt(2) h (hv) / sqrt(h^4 + max(h^4, eps^4)), eps a fixed depth (MODEL §5.4, §9 finding 1)."""
         h4 = h * h * h * h
         return real(1.4142135623730951) * h * hv / wp.sqrt(h4 + wp.max(h4, p.desing_depth4))
 
-    @wp.func
+    @wp.func(module=module)
     def earth_pressure_coefficient(divergence: real, p: Params) -> real:
         """Savage-Hutter K: active where the flow spreads (div v > 0), passive where it converges."""
         if wp.static(savage_hutter):
@@ -119,12 +122,12 @@ def _build(opt: SinglePhaseOptions):
             return p.k_passive
         return p.earth_pressure
 
-    @wp.func
+    @wp.func(module=module)
     def curvature_kappa(vx: real, vy: real, zxx: real, zxy: real, zyy: real, c: real) -> real:
         """kappa(v) = -c (z_XX v_X^2 + 2 z_XY v_X v_Y + z_YY v_Y^2) (MODEL §3.3, A5)."""
         return -c * (zxx * vx * vx + real(2.0) * zxy * vx * vy + zyy * vy * vy)
 
-    @wp.func
+    @wp.func(module=module)
     def reconstruct(
         h_m: real, h_0: real, h_p: real,
         c_m: real, c_0: real, c_p: real,
@@ -173,7 +176,23 @@ def _build(opt: SinglePhaseOptions):
             vt_plus = real(0.0)
         return h_minus, h_plus, bed_minus, bed_plus, vn_minus, vn_plus, vt_minus, vt_plus
 
-    @wp.func
+    @wp.func(module=module)
+    def dry_neighbour_clip(h_face: real, bed_face: real, c_own: real, d_own: real, d_other: real,
+                           h_other: real, p: Params):
+        """Depth and effective bed offset of a face state next to a dry cell.
+
+        ``d_own``/``d_other`` are the face bed minus each cell's bed, so the dry neighbour's bed
+        lies ``d_own - d_other`` above the own cell bed, i.e. ``-d_other`` above the face bed.
+        """
+        if h_other > p.dry_depth:
+            return h_face, bed_face
+        rise = wp.max(real(0.0), -d_other)  # dry cell bed above the face bed
+        level = c_own * h_face  # water surface above the face bed
+        if level > rise:
+            return (level - rise) / c_own, bed_face + rise
+        return real(0.0), bed_face + level
+
+    @wp.func(module=module)
     def face_flux(
         hL: real, vnL: real, vtL: real, cL: real, jL: real, annL: real,
         hR: real, vnR: real, vtR: real, cR: real, jR: real, annR: real,
@@ -229,7 +248,7 @@ def _build(opt: SinglePhaseOptions):
                 real(0.5) * (fL2 + fR2) - half_a * (qR * vtR - qL * vtL),
                 real(0.5) * (xL + xR))
 
-    @wp.func
+    @wp.func(module=module)
     def cell_speed(h: real, vx: real, vy: real, zx: real, zy: real, p: Params) -> real:
         """max(a_xi / dx, a_eta / dy) with a = |v| + sqrt(K g A_nn c h) (MODEL §5.3)."""
         c = normal_c(zx, zy)
@@ -241,7 +260,7 @@ def _build(opt: SinglePhaseOptions):
 
     # ---------------------------------------------------------------- one direction
 
-    @wp.func
+    @wp.func(module=module)
     def direction(
         h: vec5, c: vec5,
         jac: vec5, ann: vec5,
@@ -265,8 +284,25 @@ def _build(opt: SinglePhaseOptions):
         hm3, hp3, bm3, bp3, vnm3, vnp3, vtm3, vtp3 = reconstruct(
             h[2], h[3], h[4], c[2], c[3], c[4], dplus[2], dminus[3], dplus[3], dminus[4],
             vn[2], vn[3], vn[4], vt[2], vt[3], vt[4])
-        # reconstructed depths are expressed with the reconstructing cell's c; fluxes need them
-        # as they are (each side's own geometry)
+        # hydrostatic clipping against a dry neighbour (Audusse et al. 2004 in KP form): water may
+        # cross a face into a dry cell only above that cell's bed; the gravity term then sees the
+        # effective bed, so a lake whose shoreline lies between a wet and a dry cell stays at rest
+        hp1, bp1 = dry_neighbour_clip(hp1, bp1, c[1], dplus[1], dminus[2], h[2], p)
+        hm2, bm2 = dry_neighbour_clip(hm2, bm2, c[2], dminus[2], dplus[1], h[1], p)
+        hp2, bp2 = dry_neighbour_clip(hp2, bp2, c[2], dplus[2], dminus[3], h[3], p)
+        hm3, bm3 = dry_neighbour_clip(hm3, bm3, c[3], dminus[3], dplus[2], h[2], p)
+        if hp1 == real(0.0):
+            vnp1 = real(0.0)
+            vtp1 = real(0.0)
+        if hm2 == real(0.0):
+            vnm2 = real(0.0)
+            vtm2 = real(0.0)
+        if hp2 == real(0.0):
+            vnp2 = real(0.0)
+            vtp2 = real(0.0)
+        if hm3 == real(0.0):
+            vnm3 = real(0.0)
+            vtm3 = real(0.0)
         sm = st[1] * st[2]
         sp = st[2] * st[3]
         f0m, f1m, f2m, xm = face_flux(hp1, vnp1, vtp1, c[1], jac[1], ann[1],
@@ -279,11 +315,11 @@ def _build(opt: SinglePhaseOptions):
 
     # ---------------------------------------------------------------- kernels
 
-    @wp.func
+    @wp.func(module=module)
     def load_velocity(q: real, m: real, jac: real, p: Params) -> real:
         return desingularised_velocity(q / jac, m / jac, p)
 
-    @wp.kernel(module="unique")
+    @wp.kernel(module=module)
     def stage(
         q_in: wp.array2d(dtype=real), mx_in: wp.array2d(dtype=real), my_in: wp.array2d(dtype=real),
         static_in: wp.array2d(dtype=wp.int32),
@@ -457,7 +493,7 @@ def _build(opt: SinglePhaseOptions):
             vyn = desingularised_velocity(h_new, my_new / jac0, p)
             wp.atomic_max(speed_max, 0, cell_speed(h_new, vxn, vyn, zx0, zy0, p))
 
-    @wp.kernel(module="unique")
+    @wp.kernel(module=module)
     def initial_speed(
         q: wp.array2d(dtype=real), mx: wp.array2d(dtype=real), my: wp.array2d(dtype=real),
         zx: wp.array2d(dtype=real), zy: wp.array2d(dtype=real), p: Params,
@@ -473,10 +509,10 @@ def _build(opt: SinglePhaseOptions):
         vy = desingularised_velocity(h, my[j, i] / jac, p)
         wp.atomic_max(speed_max, 0, cell_speed(h, vx, vy, zx[j, i], zy[j, i], p))
 
-    @wp.kernel(module="unique")
+    @wp.kernel(module=module)
     def fill_ghosts_x(
         q: wp.array2d(dtype=real), mx: wp.array2d(dtype=real), my: wp.array2d(dtype=real),
-        static: wp.array2d(dtype=wp.int32), zx: wp.array2d(dtype=real), zy: wp.array2d(dtype=real),
+        static_flags: wp.array2d(dtype=wp.int32), zx: wp.array2d(dtype=real), zy: wp.array2d(dtype=real),
         nx: int, wall_west: int, wall_east: int,
     ):
         """West/east ghost columns: zero-gradient in (h, v) ("open") or mirrored walls."""
@@ -501,12 +537,12 @@ def _build(opt: SinglePhaseOptions):
         q[j, ig] = q[j, isrc] * ratio
         mx[j, ig] = sign * mx[j, isrc] * ratio
         my[j, ig] = my[j, isrc] * ratio
-        static[j, ig] = static[j, isrc]
+        static_flags[j, ig] = static_flags[j, isrc]
 
-    @wp.kernel(module="unique")
+    @wp.kernel(module=module)
     def fill_ghosts_y(
         q: wp.array2d(dtype=real), mx: wp.array2d(dtype=real), my: wp.array2d(dtype=real),
-        static: wp.array2d(dtype=wp.int32), zx: wp.array2d(dtype=real), zy: wp.array2d(dtype=real),
+        static_flags: wp.array2d(dtype=wp.int32), zx: wp.array2d(dtype=real), zy: wp.array2d(dtype=real),
         ny: int, wall_south: int, wall_north: int,
     ):
         """South/north ghost rows (whole padded width, so corners are filled too)."""
@@ -531,7 +567,7 @@ def _build(opt: SinglePhaseOptions):
         q[jg, i] = q[jsrc, i] * ratio
         mx[jg, i] = mx[jsrc, i] * ratio
         my[jg, i] = sign * my[jsrc, i] * ratio
-        static[jg, i] = static[jsrc, i]
+        static_flags[jg, i] = static_flags[jsrc, i]
 
     return _Kernels(real=real, Params=Params, stage=stage, initial_speed=initial_speed,
                     fill_ghosts_x=fill_ghosts_x, fill_ghosts_y=fill_ghosts_y)

@@ -136,7 +136,7 @@ class SceneError(ValueError):
         text += self.problem
         if self.allowed:
             text += f"; allowed: {self.allowed}"
-        return " ".join(text.split())  # one paragraph, whatever the parts contain
+        return text.replace("\r", " ").replace("\n", " ")  # one paragraph
 
     def _with(self, **changes: Any) -> SceneError:
         fields = dict(
@@ -379,9 +379,9 @@ class Param:
             return "list of choices" if self.enum else f"list of {_TYPE_NAMES[item]}"
         return "choice" if self.enum else _TYPE_NAMES[self.type]
 
-    def allowed(self) -> str:
-        """What is allowed, as said in error messages and in docs/SCENES.md."""
-        unit = f" ({self.unit})" if self.unit else ""
+    def allowed(self, with_unit: bool = True) -> str:
+        """What is allowed, as said in error messages (and, without the unit, in docs/SCENES.md)."""
+        unit = f" ({self.unit})" if self.unit and with_unit else ""
         if self.enum and self.item_type is not None:
             text = "a list of distinct names from " + ", ".join(json.dumps(c) for c in self.choices)
         elif self.enum:
@@ -391,15 +391,15 @@ class Param:
         elif self.type is str:
             text = "a file path (relative to the scene file), or \"\"" if self.is_path else "a string"
         elif self.item_type is not None:
-            n = " or ".join(str(n) for n in self.lengths) if self.lengths else "any number of"
+            n = " or ".join(str(n) for n in self.lengths) + " " if self.lengths else ""
             what = "numbers" if self.item_type is float else "integers"
-            text = f"a list of {n} {what}"
+            text = f"a list of {n}{what}"
             if self.range:
                 text += f", each {self.range.describe('item')}"
             text += unit
         else:
             text = (self.range or Range()).describe() + unit
-            if self.type is int:
+            if self.type is int and with_unit:
                 text += ", an integer"
         if self.note:
             text += f" ({self.note})"
@@ -739,7 +739,8 @@ class OutputConfig(_Section):
     section: ClassVar[str] = "output"
 
     times: tuple[float, ...] = _param(
-        (), "snapshot times, increasing, each in (0, run.end_time]", unit="s", symbol="t"
+        (), "snapshot times, increasing, each in (0, run.end_time]", unit="s", symbol="t",
+        range=_positive(),
     )
     interval: float = _param(
         0.0, "also a snapshot every this much simulated time; 0 = none", unit="s",
@@ -1084,7 +1085,7 @@ def _suggest(word: str, candidates: Iterable[str]) -> str | None:
 def _unknown_section(name: str, value: Any = _NO_VALUE) -> SceneError:
     """A top-level name that is not a section: a misspelt [section], or a key outside one."""
     allowed = "sections " + _SECTION_LIST
-    if value is _NO_VALUE or isinstance(value, dict):
+    if value is _NO_VALUE or isinstance(value, Mapping):
         hint = _suggest(name, SECTIONS)
         problem = "is an unknown section" + (f" (did you mean [{hint}]?)" if hint else "")
         return SceneError(problem, key=name, allowed=allowed, subject=f"[{name}]")
@@ -1139,7 +1140,7 @@ def _build(data: Mapping[str, Any], source: str, base_dir: str | None = None) ->
     for name, table in data.items():
         if name not in _SECTION_CLASSES:
             raise _unknown_section(name, table)
-        if not isinstance(table, dict):
+        if not isinstance(table, Mapping):
             raise SceneError(
                 f"has the wrong type ({_kind_of(table)}); expected a table [{name}]",
                 key=name, value=table, allowed="sections " + _SECTION_LIST,
@@ -1217,7 +1218,7 @@ def apply_overrides(data: Mapping[str, Any], overrides: Iterable[str]) -> dict[s
     The value is read as a TOML value (``20``, ``2.5``, ``[0.5, 1.0]``, ``true``, ``"text"``);
     a bare word that is not valid TOML is taken as a string (``numerics.limiter=mc``).
     Relative paths are resolved against the current directory. Unknown keys are errors."""
-    out = {k: dict(v) if isinstance(v, dict) else v for k, v in data.items()}
+    out = {k: dict(v) if isinstance(v, Mapping) else v for k, v in data.items()}
     for p, value, _ in _parse_overrides(overrides):
         table = out.setdefault(p.section, {})
         if not isinstance(table, dict):
@@ -1353,7 +1354,8 @@ def _format_value(value: Any) -> str:
             return "inf" if value > 0 else "-inf"
         return repr(value)  # shortest text that reads back to the same double
     if isinstance(value, str):
-        return json.dumps(value, ensure_ascii=False)  # JSON escapes are valid TOML basic strings
+        # JSON's escapes are valid in a TOML basic string; TOML also forbids a raw DEL.
+        return json.dumps(value, ensure_ascii=False).replace("\x7f", "\\u007f")
     if isinstance(value, (list, tuple)):
         return "[" + ", ".join(_format_value(v) for v in value) + "]"
     if isinstance(value, dict):
@@ -1410,7 +1412,7 @@ def scene_reference_markdown() -> str:
                 f"`{_format_value(p.default)}`",
                 p.unit or "–",
                 p.symbol or "",
-                p.allowed(),
+                p.allowed(with_unit=False),
                 p.doc,
             ]
             out.append("| " + " | ".join(_cell(c) for c in cells) + " |")
