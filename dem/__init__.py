@@ -10,7 +10,7 @@ flat-topped release disc). The modules themselves keep the short names.
 from . import grid, metrics, release, synthetic
 from .grid import Grid, Terrain
 from .metrics import TerrainMetrics, curvature, pad_bed, surface_speed, terrain_metrics
-from .release import chute_cap, paraboloid_cap, vertical_to_normal
+from .release import arc_length, arc_length_cap, chute_cap, paraboloid_cap, vertical_to_normal
 from .release import cylinder as cylinder_release
 from .synthetic import (
     TERRAIN_KINDS,
@@ -39,6 +39,8 @@ __all__ = [
     "surface_speed",
     "paraboloid_cap",
     "cylinder_release",
+    "arc_length",
+    "arc_length_cap",
     "chute_cap",
     "vertical_to_normal",
     "TERRAIN_KINDS",

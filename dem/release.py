@@ -37,32 +37,48 @@ def cylinder(grid: Grid, x, y, radius, height) -> np.ndarray:
     return np.where((X - x) ** 2 + (Y - y) ** 2 <= radius**2, float(height), 0.0)
 
 
+def arc_length(terrain_grid: Grid, z: np.ndarray) -> np.ndarray:
+    """Surface arc length along each row, xi = x0 + int_{x0}^{X} sqrt(1 + zx^2) dX'.
+
+    A cumulative trapezoid of the DEM's own slope zx (the §3.4 central differences the
+    solver uses).
+    """
+    z = np.asarray(z, dtype=np.float64)
+    if z.shape != terrain_grid.shape:
+        raise ValueError(f"arc_length z has shape {z.shape}: must equal grid.shape {terrain_grid.shape}")
+    zx = terrain_metrics(z, terrain_grid.dx, terrain_grid.dy).zx
+    stretch = np.sqrt(1.0 + zx**2)
+    segments = 0.5 * (stretch[:, 1:] + stretch[:, :-1]) * terrain_grid.dx
+    return terrain_grid.x0 + np.concatenate([np.zeros((z.shape[0], 1)), np.cumsum(segments, axis=1)], axis=1)
+
+
+def arc_length_cap(terrain_grid: Grid, z: np.ndarray, xi0, eta0, radius_xi, radius_eta, height) -> np.ndarray:
+    """Paraboloid cap in surface coordinates: h = height max{0, 1 - ((xi-xi0)/r_xi)^2 - ((eta-eta0)/r_eta)^2}.
+
+    xi is the surface arc length along each row (`arc_length`), eta = Y (MODEL §6.1, A30).
+    """
+    if not (radius_xi > 0 and radius_eta > 0):
+        raise ValueError(f"arc_length_cap radii = ({radius_xi!r}, {radius_eta!r}): must be > 0")
+    xi = arc_length(terrain_grid, z)
+    eta = terrain_grid.meshgrid()[1]
+    return height * np.maximum(0.0, 1.0 - ((xi - xi0) / radius_xi) ** 2 - ((eta - eta0) / radius_eta) ** 2)
+
+
 def chute_cap(terrain_grid: Grid, z: np.ndarray, length_scale=1.0, slope_deg=40.0) -> np.ndarray:
     """The curved chute's initial cap (MODEL §6.1, A30), normal thickness.
 
     h = h0 max{0, 1 - (xi - xi0)^2/16 - (eta - eta0)^2/16}, h0 = 2/cos(phi_s), xi0 = 8,
     eta0 = 18, all in scaled units times ``length_scale`` (radii^2 times length_scale^2).
-    xi is the surface arc length along each row, xi = x0 + int_{x0}^{X} sqrt(1 + zx^2) dX',
-    a cumulative trapezoid of the DEM's own slope zx (the §3.4 central differences the
-    solver uses); x0 = 0 for the chute. eta = Y. On the 40° slope xi = X/cos(phi_s), so the
-    cap is centred at X = 8 cos(40°) = 6.128 with semi-axes 3.064 (X) and 4 (Y).
+    xi is the surface arc length along each row (`arc_length`); x0 = 0 for the chute. eta = Y.
+    On the 40° slope xi = X/cos(phi_s), so the cap is centred at X = 8 cos(40°) = 6.128 with
+    semi-axes 3.064 (X) and 4 (Y).
     """
-    z = np.asarray(z, dtype=np.float64)
-    if z.shape != terrain_grid.shape:
-        raise ValueError(f"chute_cap z has shape {z.shape}: must equal grid.shape {terrain_grid.shape}")
     if not length_scale > 0:
         raise ValueError(f"chute_cap length_scale = {length_scale!r}: must be > 0")
-    zx = terrain_metrics(z, terrain_grid.dx, terrain_grid.dy).zx
-    stretch = np.sqrt(1.0 + zx**2)
-    segments = 0.5 * (stretch[:, 1:] + stretch[:, :-1]) * terrain_grid.dx
-    xi = terrain_grid.x0 + np.concatenate([np.zeros((z.shape[0], 1)), np.cumsum(segments, axis=1)], axis=1)
-    eta = terrain_grid.meshgrid()[1]
-
     h0 = CHUTE_CAP_DEPTH * length_scale / math.cos(math.radians(slope_deg))
-    radius_sq = CHUTE_CAP_RADIUS_SQ * length_scale**2
-    xi0 = CHUTE_CAP_XI0 * length_scale
-    eta0 = CHUTE_CAP_ETA0 * length_scale
-    return h0 * np.maximum(0.0, 1.0 - ((xi - xi0) ** 2 + (eta - eta0) ** 2) / radius_sq)
+    radius = math.sqrt(CHUTE_CAP_RADIUS_SQ) * length_scale
+    return arc_length_cap(terrain_grid, z, CHUTE_CAP_XI0 * length_scale, CHUTE_CAP_ETA0 * length_scale,
+                          radius, radius, h0)
 
 
 def vertical_to_normal(thickness_vertical, metrics: TerrainMetrics) -> np.ndarray:

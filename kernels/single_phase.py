@@ -39,6 +39,7 @@ import warp as wp
 from .limiters import make_limiter
 
 GHOST = 2
+FACE_COMPONENTS = 8
 
 
 @dataclass(frozen=True)
@@ -81,8 +82,7 @@ def _build(opt: SinglePhaseOptions):
     # one Warp module (one compile, cached on disk) per specialisation
     module = "warpflow_single_phase_" + hashlib.sha1(repr(opt).encode()).hexdigest()[:12]
     limited = make_limiter(real, opt.limiter, opt.theta, module=module)
-    vec5 = wp.types.vector(length=5, dtype=real)
-    ivec5 = wp.types.vector(length=5, dtype=wp.int32)
+    vec4 = wp.types.vector(length=4, dtype=real)
 
     class Params:
         inv_dx: real
@@ -106,6 +106,11 @@ def _build(opt: SinglePhaseOptions):
     def normal_c(zx: real, zy: real) -> real:
         """c = n_Z = 1/J (MODEL §3.3)."""
         return real(1.0) / wp.sqrt(real(1.0) + zx * zx + zy * zy)
+
+    @wp.func(module=module)
+    def normal_c_inv(zx: real, zy: real) -> real:
+        """J = 1/c = sqrt(1 + zx^2 + zy^2)."""
+        return wp.sqrt(real(1.0) + zx * zx + zy * zy)
 
     @wp.func(module=module)
     def desingularised_velocity(h: real, hv: real, p: Params) -> real:
@@ -261,73 +266,171 @@ def _build(opt: SinglePhaseOptions):
     # ---------------------------------------------------------------- one direction
 
     @wp.func(module=module)
-    def direction(
-        h: vec5, c: vec5,
-        jac: vec5, ann: vec5,
-        dminus: vec5, dplus: vec5,
-        vn: vec5, vt: vec5,
-        st: ivec5, k_cell: real, p: Params,
+    def face_from_stencil(
+        h: vec4, c: vec4, jac: vec4, ann: vec4, dminus: vec4, dplus: vec4, vn: vec4, vt: vec4,
+        static_left: int, static_right: int, p: Params,
     ):
-        """Flux differences and the pressure-gravity term of the centre cell along one direction.
+        """Everything about the face between stencil cells 1 (left) and 2 (right) of 0..3.
 
-        Inputs are the 5 cells of the stencil (index 2 is the centre).  Returns
-        (d_mass, d_normal_momentum, d_tangential_momentum, pressure_gravity), each already
-        multiplied by Delta; the caller divides by the spacing.
+        Returns (mass flux, normal-momentum flux, tangential-momentum flux, pressure moment S,
+        left inner depth, left effective bed, right inner depth, right effective bed); the
+        depths and beds are the ones each cell's own pressure-gravity term uses.
         """
-        # face states of cells 1, 2, 3 (only the faces around the centre cell are used)
         hm1, hp1, bm1, bp1, vnm1, vnp1, vtm1, vtp1 = reconstruct(
             h[0], h[1], h[2], c[0], c[1], c[2], dplus[0], dminus[1], dplus[1], dminus[2],
             vn[0], vn[1], vn[2], vt[0], vt[1], vt[2])
         hm2, hp2, bm2, bp2, vnm2, vnp2, vtm2, vtp2 = reconstruct(
             h[1], h[2], h[3], c[1], c[2], c[3], dplus[1], dminus[2], dplus[2], dminus[3],
             vn[1], vn[2], vn[3], vt[1], vt[2], vt[3])
-        hm3, hp3, bm3, bp3, vnm3, vnp3, vtm3, vtp3 = reconstruct(
-            h[2], h[3], h[4], c[2], c[3], c[4], dplus[2], dminus[3], dplus[3], dminus[4],
-            vn[2], vn[3], vn[4], vt[2], vt[3], vt[4])
         # hydrostatic clipping against a dry neighbour (Audusse et al. 2004 in KP form): water may
         # cross a face into a dry cell only above that cell's bed; the gravity term then sees the
         # effective bed, so a lake whose shoreline lies between a wet and a dry cell stays at rest
-        hp1, bp1 = dry_neighbour_clip(hp1, bp1, c[1], dplus[1], dminus[2], h[2], p)
-        hm2, bm2 = dry_neighbour_clip(hm2, bm2, c[2], dminus[2], dplus[1], h[1], p)
-        hp2, bp2 = dry_neighbour_clip(hp2, bp2, c[2], dplus[2], dminus[3], h[3], p)
-        hm3, bm3 = dry_neighbour_clip(hm3, bm3, c[3], dminus[3], dplus[2], h[2], p)
-        if hp1 == real(0.0):
+        hL, bL = dry_neighbour_clip(hp1, bp1, c[1], dplus[1], dminus[2], h[2], p)
+        hR, bR = dry_neighbour_clip(hm2, bm2, c[2], dminus[2], dplus[1], h[1], p)
+        if hL == real(0.0):
             vnp1 = real(0.0)
             vtp1 = real(0.0)
-        if hm2 == real(0.0):
+        if hR == real(0.0):
             vnm2 = real(0.0)
             vtm2 = real(0.0)
-        if hp2 == real(0.0):
-            vnp2 = real(0.0)
-            vtp2 = real(0.0)
-        if hm3 == real(0.0):
-            vnm3 = real(0.0)
-            vtm3 = real(0.0)
-        sm = st[1] * st[2]
-        sp = st[2] * st[3]
-        f0m, f1m, f2m, xm = face_flux(hp1, vnp1, vtp1, c[1], jac[1], ann[1],
-                                      hm2, vnm2, vtm2, c[2], jac[2], ann[2], sm, p)
-        f0p, f1p, f2p, xp = face_flux(hp2, vnp2, vtp2, c[2], jac[2], ann[2],
-                                      hm3, vnm3, vtm3, c[3], jac[3], ann[3], sp, p)
-        hbar = real(0.5) * (hm2 + hp2)
-        pressure_gravity = k_cell * p.gravity * (xp - xm) / (real(2.0) * c[2]) + p.gravity * hbar * (bp2 - bm2)
-        return f0p - f0m, f1p - f1m, f2p - f2m, pressure_gravity
+        f0, f1, f2, moment = face_flux(hL, vnp1, vtp1, c[1], jac[1], ann[1],
+                                       hR, vnm2, vtm2, c[2], jac[2], ann[2],
+                                       static_left * static_right, p)
+        return f0, f1, f2, moment, hL, bL, hR, bR
 
     # ---------------------------------------------------------------- kernels
+    # One stage = face_x, face_y (fluxes, each face once), drain (positivity), update (cells).
+    # Face arrays are (FACE_COMPONENTS, rows, columns) holding, in order: the flux of mass, of
+    # normal and of tangential momentum, the pressure moment S, then the left cell's inner
+    # depth and effective bed, and the right cell's.
 
     @wp.func(module=module)
     def load_velocity(q: real, m: real, jac: real, p: Params) -> real:
         return desingularised_velocity(q / jac, m / jac, p)
 
     @wp.kernel(module=module)
-    def stage(
+    def face_x(
+        q: wp.array2d(dtype=real), mx: wp.array2d(dtype=real), my: wp.array2d(dtype=real),
+        static_flags: wp.array2d(dtype=wp.int32),
+        zx: wp.array2d(dtype=real), zy: wp.array2d(dtype=real),
+        d_west: wp.array2d(dtype=real), d_east: wp.array2d(dtype=real),
+        p: Params, faces: wp.array3d(dtype=real),
+    ):
+        """Faces between columns i-1 and i (i = 0..nx) of interior row j; x is the normal."""
+        j, i = wp.tid()
+        row = j + G
+        h = vec4()
+        c = vec4()
+        jac = vec4()
+        ann = vec4()
+        dm = vec4()
+        dp = vec4()
+        vn = vec4()
+        vt = vec4()
+        for k in range(4):
+            col = i + G - 2 + k
+            gx = zx[row, col]
+            gy = zy[row, col]
+            ck = normal_c(gx, gy)
+            jk = real(1.0) / ck
+            c[k] = ck
+            jac[k] = jk
+            ann[k] = ck * ck * (real(1.0) + gy * gy)
+            h[k] = q[row, col] / jk
+            vn[k] = load_velocity(q[row, col], mx[row, col], jk, p)
+            vt[k] = load_velocity(q[row, col], my[row, col], jk, p)
+            dm[k] = d_west[row, col]
+            dp[k] = d_east[row, col]
+        f0, f1, f2, moment, hl, bl, hr, br = face_from_stencil(
+            h, c, jac, ann, dm, dp, vn, vt,
+            static_flags[row, i + G - 1], static_flags[row, i + G], p)
+        faces[0, j, i] = f0
+        faces[1, j, i] = f1
+        faces[2, j, i] = f2
+        faces[3, j, i] = moment
+        faces[4, j, i] = hl
+        faces[5, j, i] = bl
+        faces[6, j, i] = hr
+        faces[7, j, i] = br
+
+    @wp.kernel(module=module)
+    def face_y(
+        q: wp.array2d(dtype=real), mx: wp.array2d(dtype=real), my: wp.array2d(dtype=real),
+        static_flags: wp.array2d(dtype=wp.int32),
+        zx: wp.array2d(dtype=real), zy: wp.array2d(dtype=real),
+        d_south: wp.array2d(dtype=real), d_north: wp.array2d(dtype=real),
+        p: Params, faces: wp.array3d(dtype=real),
+    ):
+        """Faces between rows j-1 and j (j = 0..ny) of interior column i; y is the normal
+        (the x code with the components swapped)."""
+        j, i = wp.tid()
+        col = i + G
+        h = vec4()
+        c = vec4()
+        jac = vec4()
+        ann = vec4()
+        dm = vec4()
+        dp = vec4()
+        vn = vec4()
+        vt = vec4()
+        for k in range(4):
+            row = j + G - 2 + k
+            gx = zx[row, col]
+            gy = zy[row, col]
+            ck = normal_c(gx, gy)
+            jk = real(1.0) / ck
+            c[k] = ck
+            jac[k] = jk
+            ann[k] = ck * ck * (real(1.0) + gx * gx)
+            h[k] = q[row, col] / jk
+            vn[k] = load_velocity(q[row, col], my[row, col], jk, p)
+            vt[k] = load_velocity(q[row, col], mx[row, col], jk, p)
+            dm[k] = d_south[row, col]
+            dp[k] = d_north[row, col]
+        f0, f1, f2, moment, hl, bl, hr, br = face_from_stencil(
+            h, c, jac, ann, dm, dp, vn, vt,
+            static_flags[j + G - 1, col], static_flags[j + G, col], p)
+        faces[0, j, i] = f0
+        faces[1, j, i] = f1
+        faces[2, j, i] = f2
+        faces[3, j, i] = moment
+        faces[4, j, i] = hl
+        faces[5, j, i] = bl
+        faces[6, j, i] = hr
+        faces[7, j, i] = br
+
+    @wp.kernel(module=module)
+    def drain(
+        q: wp.array2d(dtype=real), fx: wp.array3d(dtype=real), fy: wp.array3d(dtype=real),
+        dt_arr: wp.array(dtype=wp.float64), p: Params, theta: wp.array2d(dtype=real),
+    ):
+        """Draining factor (Bollermann, Chen, Kurganov & Noelle 2013): the share of each
+        outgoing mass flux a cell can pay this sub-step, so depths never become negative."""
+        j, i = wp.tid()
+        dt = real(dt_arr[0])
+        out = (wp.max(fx[0, j, i + 1], real(0.0)) + wp.max(-fx[0, j, i], real(0.0))) * p.inv_dx
+        out += (wp.max(fy[0, j + 1, i], real(0.0)) + wp.max(-fy[0, j, i], real(0.0))) * p.inv_dy
+        demand = dt * out
+        available = q[j + G, i + G]
+        factor = real(1.0)
+        if demand > available:
+            factor = available / demand
+        theta[j + G, i + G] = factor
+
+    @wp.func(module=module)
+    def drained(flux: real, theta_minus_side: real, theta_plus_side: real) -> real:
+        """A face flux scaled by the draining factor of the cell it takes mass from."""
+        if flux > real(0.0):
+            return flux * theta_minus_side
+        return flux * theta_plus_side
+
+    @wp.kernel(module=module)
+    def update(
         q_in: wp.array2d(dtype=real), mx_in: wp.array2d(dtype=real), my_in: wp.array2d(dtype=real),
-        static_in: wp.array2d(dtype=wp.int32),
         q_base: wp.array2d(dtype=real), mx_base: wp.array2d(dtype=real), my_base: wp.array2d(dtype=real),
+        fx: wp.array3d(dtype=real), fy: wp.array3d(dtype=real), theta: wp.array2d(dtype=real),
         zx: wp.array2d(dtype=real), zy: wp.array2d(dtype=real),
         zxx: wp.array2d(dtype=real), zxy: wp.array2d(dtype=real), zyy: wp.array2d(dtype=real),
-        d_west: wp.array2d(dtype=real), d_east: wp.array2d(dtype=real),
-        d_south: wp.array2d(dtype=real), d_north: wp.array2d(dtype=real),
         dt_arr: wp.array(dtype=wp.float64), base_weight: real, stage_weight: real, p: Params,
         q_out: wp.array2d(dtype=real), mx_out: wp.array2d(dtype=real), my_out: wp.array2d(dtype=real),
         static_out: wp.array2d(dtype=wp.int32),
@@ -340,72 +443,44 @@ def _build(opt: SinglePhaseOptions):
         j = jj + G
         i = ii + G
         dt = real(dt_arr[0])
-
-        # ---- x stencil (row j, columns i-2..i+2)
-        hx = vec5()
-        cx = vec5()
-        jx = vec5()
-        ax = vec5()
-        dmx = vec5()
-        dpx = vec5()
-        vnx = vec5()
-        vtx = vec5()
-        stx = ivec5()
-        hy = vec5()
-        cy = vec5()
-        jy = vec5()
-        ay = vec5()
-        dmy = vec5()
-        dpy = vec5()
-        vny = vec5()
-        vty = vec5()
-        sty = ivec5()
-        for k in range(5):
-            # along x
-            ic = i + k - 2
-            gx = zx[j, ic]
-            gy = zy[j, ic]
-            c = normal_c(gx, gy)
-            jac = real(1.0) / c
-            cx[k] = c
-            jx[k] = jac
-            ax[k] = c * c * (real(1.0) + gy * gy)
-            hx[k] = q_in[j, ic] / jac
-            vnx[k] = load_velocity(q_in[j, ic], mx_in[j, ic], jac, p)
-            vtx[k] = load_velocity(q_in[j, ic], my_in[j, ic], jac, p)
-            dmx[k] = d_west[j, ic]
-            dpx[k] = d_east[j, ic]
-            stx[k] = static_in[j, ic]
-            # along y
-            jc = j + k - 2
-            gx = zx[jc, i]
-            gy = zy[jc, i]
-            c = normal_c(gx, gy)
-            jac = real(1.0) / c
-            cy[k] = c
-            jy[k] = jac
-            ay[k] = c * c * (real(1.0) + gx * gx)
-            hy[k] = q_in[jc, i] / jac
-            vny[k] = load_velocity(q_in[jc, i], my_in[jc, i], jac, p)
-            vty[k] = load_velocity(q_in[jc, i], mx_in[jc, i], jac, p)
-            dmy[k] = d_south[jc, i]
-            dpy[k] = d_north[jc, i]
-            sty[k] = static_in[jc, i]
-
-        c0 = cx[2]
-        jac0 = jx[2]
-        h0 = hx[2]
-        vx0 = vnx[2]
-        vy0 = vny[2]
         zx0 = zx[j, i]
         zy0 = zy[j, i]
+        c0 = normal_c(zx0, zy0)
+        jac0 = real(1.0) / c0
+        h0 = q_in[j, i] / jac0
+        vx0 = load_velocity(q_in[j, i], mx_in[j, i], jac0, p)
+        vy0 = load_velocity(q_in[j, i], my_in[j, i], jac0, p)
+
+        t0 = theta[j, i]
+        tw = theta[j, i - 1]
+        te = theta[j, i + 1]
+        ts = theta[j - 1, i]
+        tn = theta[j + 1, i]
+        # fluxes through the west (ii), east (ii + 1), south (jj), north (jj + 1) faces
+        mass = (drained(fx[0, jj, ii + 1], t0, te) - drained(fx[0, jj, ii], tw, t0)) * p.inv_dx
+        mass += (drained(fy[0, jj + 1, ii], t0, tn) - drained(fy[0, jj, ii], ts, t0)) * p.inv_dy
+        adv_x = (drained(fx[1, jj, ii + 1], t0, te) - drained(fx[1, jj, ii], tw, t0)) * p.inv_dx
+        adv_x += (drained(fy[2, jj + 1, ii], t0, tn) - drained(fy[2, jj, ii], ts, t0)) * p.inv_dy
+        adv_y = (drained(fx[2, jj, ii + 1], t0, te) - drained(fx[2, jj, ii], tw, t0)) * p.inv_dx
+        adv_y += (drained(fy[1, jj + 1, ii], t0, tn) - drained(fy[1, jj, ii], ts, t0)) * p.inv_dy
+
         k_cell = p.earth_pressure
         if wp.static(savage_hutter):
-            divergence = real(0.5) * ((vnx[3] - vnx[1]) * p.inv_dx + (vny[3] - vny[1]) * p.inv_dy)
+            vxe = load_velocity(q_in[j, i + 1], mx_in[j, i + 1], normal_c_inv(zx[j, i + 1], zy[j, i + 1]), p)
+            vxw = load_velocity(q_in[j, i - 1], mx_in[j, i - 1], normal_c_inv(zx[j, i - 1], zy[j, i - 1]), p)
+            vyn = load_velocity(q_in[j + 1, i], my_in[j + 1, i], normal_c_inv(zx[j + 1, i], zy[j + 1, i]), p)
+            vys = load_velocity(q_in[j - 1, i], my_in[j - 1, i], normal_c_inv(zx[j - 1, i], zy[j - 1, i]), p)
+            divergence = real(0.5) * ((vxe - vxw) * p.inv_dx + (vyn - vys) * p.inv_dy)
             k_cell = earth_pressure_coefficient(divergence, p)
 
-        fq_x, fn_x, ft_x, pg_x = direction(hx, cx, jx, ax, dmx, dpx, vnx, vtx, stx, k_cell, p)
-        fq_y, fn_y, ft_y, pg_y = direction(hy, cy, jy, ay, dmy, dpy, vny, vty, sty, k_cell, p)
+        # pressure + gravity with the cell's own metric (well-balanced, module docstring):
+        # [K g (S_+ - S_-) / (2 c) + g hbar (b_+ - b_-)] / Delta, the cell being the left side
+        # of its plus face (components 4, 5) and the right side of its minus face (6, 7)
+        half_inv_c = real(0.5) / c0
+        pg_x = k_cell * p.gravity * (fx[3, jj, ii + 1] - fx[3, jj, ii]) * half_inv_c
+        pg_x += p.gravity * real(0.5) * (fx[4, jj, ii + 1] + fx[6, jj, ii]) * (fx[5, jj, ii + 1] - fx[7, jj, ii])
+        pg_y = k_cell * p.gravity * (fy[3, jj + 1, ii] - fy[3, jj, ii]) * half_inv_c
+        pg_y += p.gravity * real(0.5) * (fy[4, jj + 1, ii] + fy[6, jj, ii]) * (fy[5, jj + 1, ii] - fy[7, jj, ii])
         pg_x = pg_x * p.inv_dx
         pg_y = pg_y * p.inv_dy
 
@@ -414,17 +489,17 @@ def _build(opt: SinglePhaseOptions):
         ja12 = -c0 * zx0 * zy0
         ja22 = c0 * (real(1.0) + zx0 * zx0)
 
-        rhs_q = -(fq_x * p.inv_dx + fq_y * p.inv_dy)
-        rhs_mx = -(fn_x * p.inv_dx + ft_y * p.inv_dy) - (ja11 * pg_x + ja12 * pg_y)
-        rhs_my = -(ft_x * p.inv_dx + fn_y * p.inv_dy) - (ja12 * pg_x + ja22 * pg_y)
+        rhs_q = -mass
+        rhs_mx = -adv_x - (ja11 * pg_x + ja12 * pg_y)
+        rhs_my = -adv_y - (ja12 * pg_x + ja22 * pg_y)
 
         wet = h0 > p.dry_depth
         normal_load = c0  # (c - kappa)^+ per unit g, MODEL §3.3 / §9 finding 16
         if wet:
             if wp.static(conservative_pressure):
                 # paper's pressure: + K g J A (h^2/2) grad c beyond the potential form
-                dcx = real(0.5) * (cx[3] - cx[1]) * p.inv_dx
-                dcy = real(0.5) * (cy[3] - cy[1]) * p.inv_dy
+                dcx = real(0.5) * (normal_c(zx[j, i + 1], zy[j, i + 1]) - normal_c(zx[j, i - 1], zy[j, i - 1])) * p.inv_dx
+                dcy = real(0.5) * (normal_c(zx[j + 1, i], zy[j + 1, i]) - normal_c(zx[j - 1, i], zy[j - 1, i])) * p.inv_dy
                 coef = k_cell * p.gravity * real(0.5) * h0 * h0
                 rhs_mx += coef * (ja11 * dcx + ja12 * dcy)
                 rhs_my += coef * (ja12 * dcx + ja22 * dcy)
@@ -456,13 +531,14 @@ def _build(opt: SinglePhaseOptions):
             my_star = my_star * factor
         if wp.static(manning):
             # point-implicit -J g n^2 |v| v / h^(1/3) (MODEL §10)
-            if h0 > p.dry_depth:
-                speed = wp.sqrt(vx0 * vx0 + vy0 * vy0 + (zx0 * vx0 + zy0 * vy0) * (zx0 * vx0 + zy0 * vy0))
+            if wet:
+                vz0 = zx0 * vx0 + zy0 * vy0
+                speed = wp.sqrt(vx0 * vx0 + vy0 * vy0 + vz0 * vz0)
                 damp = real(1.0) + dt * p.manning_g_n2 * speed / wp.pow(h0, real(4.0 / 3.0))
                 mx_star = mx_star / damp
                 my_star = my_star / damp
         if wp.static(navier):
-            if h0 > p.dry_depth:
+            if wet:
                 damp = real(1.0) + dt * p.navier_k / h0
                 mx_star = mx_star / damp
                 my_star = my_star / damp
@@ -472,11 +548,11 @@ def _build(opt: SinglePhaseOptions):
         my_new = base_weight * my_base[j, i] + stage_weight * my_star
 
         if q_new < real(0.0):
-            # positivity holds for CFL <= 1/4 (MODEL §9 finding 15): this is a logged assertion
+            # the draining factor makes this round-off only; it is counted, never silent
             wp.atomic_add(negative_count, 0, 1)
             wp.atomic_add(negative_mass, 0, wp.float64(-q_new))
             q_new = real(0.0)
-        if q_new / jac0 < p.dry_depth:
+        if q_new < p.dry_depth * jac0:
             mx_new = real(0.0)
             my_new = real(0.0)
             held = 1
@@ -569,7 +645,8 @@ def _build(opt: SinglePhaseOptions):
         my[jg, i] = sign * my[jsrc, i] * ratio
         static_flags[jg, i] = static_flags[jsrc, i]
 
-    return _Kernels(real=real, Params=Params, stage=stage, initial_speed=initial_speed,
+    return _Kernels(real=real, Params=Params, face_x=face_x, face_y=face_y, drain=drain, update=update,
+                    initial_speed=initial_speed,
                     fill_ghosts_x=fill_ghosts_x, fill_ghosts_y=fill_ghosts_y)
 
 
@@ -577,7 +654,10 @@ def _build(opt: SinglePhaseOptions):
 class _Kernels:
     real: object
     Params: object
-    stage: object
+    face_x: object
+    face_y: object
+    drain: object
+    update: object
     initial_speed: object
     fill_ghosts_x: object
     fill_ghosts_y: object

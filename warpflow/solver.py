@@ -80,6 +80,7 @@ class SinglePhaseSolver:
                  boundaries: Boundaries = Boundaries(), integrator: str = "rk2", device: str = "cpu"):
         import warp as wp
 
+        from .kernels.single_phase import FACE_COMPONENTS
         from .kernels.single_phase import GHOST as KG
         from .kernels.single_phase import build_single_phase, earth_pressure_coefficients
 
@@ -116,6 +117,9 @@ class SinglePhaseSolver:
             for _ in range(nbuf)
         ]
         self._static = [wp.zeros(shape, dtype=wp.int32, device=self.device) for _ in range(nbuf)]
+        self.faces_x = wp.zeros((FACE_COMPONENTS, self.ny, self.nx + 1), dtype=self.real, device=self.device)
+        self.faces_y = wp.zeros((FACE_COMPONENTS, self.ny + 1, self.nx), dtype=self.real, device=self.device)
+        self.theta = wp.ones(shape, dtype=self.real, device=self.device)
         self.time_arr = wp.zeros(1, dtype=wp.float64, device=self.device)
         self.dt_arr = wp.zeros(1, dtype=wp.float64, device=self.device)
         self.target_arr = wp.zeros(1, dtype=wp.float64, device=self.device)
@@ -249,11 +253,19 @@ class SinglePhaseSolver:
         for k, ((a, b), (src, base, dst)) in enumerate(zip(stages, plan)):
             last = k == len(stages) - 1
             bi, bb, bo = self._buffers[src], self._buffers[base], self._buffers[dst]
-            wp.launch(self.kernels.stage, dim=(self.ny, self.nx), inputs=[
-                bi["q"], bi["mx"], bi["my"], self._static[src],
-                bb["q"], bb["mx"], bb["my"],
+            cells = (self.ny, self.nx)
+            wp.launch(self.kernels.face_x, dim=(self.ny, self.nx + 1), inputs=[
+                bi["q"], bi["mx"], bi["my"], self._static[src], g["zx"], g["zy"],
+                g["d_west"], g["d_east"], self.params, self.faces_x], device=self.device)
+            wp.launch(self.kernels.face_y, dim=(self.ny + 1, self.nx), inputs=[
+                bi["q"], bi["mx"], bi["my"], self._static[src], g["zx"], g["zy"],
+                g["d_south"], g["d_north"], self.params, self.faces_y], device=self.device)
+            wp.launch(self.kernels.drain, dim=cells, inputs=[
+                bi["q"], self.faces_x, self.faces_y, self.dt_arr, self.params, self.theta], device=self.device)
+            wp.launch(self.kernels.update, dim=cells, inputs=[
+                bi["q"], bi["mx"], bi["my"], bb["q"], bb["mx"], bb["my"],
+                self.faces_x, self.faces_y, self.theta,
                 g["zx"], g["zy"], g["zxx"], g["zxy"], g["zyy"],
-                g["d_west"], g["d_east"], g["d_south"], g["d_north"],
                 self.dt_arr, self.real(a), self.real(b), self.params,
                 bo["q"], bo["mx"], bo["my"], self._static[dst],
                 self.speed_max, int(last), self.negative_count, self.negative_mass,

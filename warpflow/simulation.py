@@ -1,0 +1,266 @@
+"""The simulation loop: terrain -> release -> solver -> callbacks -> run.
+
+``Simulation(scene)`` builds the terrain and the release from the scene, owns the solver state
+on the device, and advances it with the CFL step, shortened to land exactly on the next time
+any time-based callback asks for. The loop does no I/O: writers, progress bars, NaN checks and
+stop rules are callbacks (`warpflow.schedule`). Fields come back to the host as numpy arrays in
+physical units through `field`.
+"""
+
+from __future__ import annotations
+
+import time as _time
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import dem
+from .scene import Model, Scene, SceneError
+from .schedule import Callback, EveryNSteps, Schedule, next_output_time, time_tolerance
+
+
+class SimulationError(RuntimeError):
+    """A run that cannot continue (non-finite state, unsupported combination)."""
+
+
+FIELD_UNITS = {
+    "depth": "m (normal to the bed)",
+    "velocity_x": "m/s",
+    "velocity_y": "m/s",
+    "speed": "m/s (3-D, along the bed)",
+    "momentum_x": "m^2/s (h v_x)",
+    "momentum_y": "m^2/s (h v_y)",
+    "free_surface": "m (z_b + h / c, vertical)",
+    "vertical_depth": "m (h / c)",
+}
+
+
+def build_terrain(scene: Scene) -> dem.Terrain:
+    """The scene's terrain, synthetic or read from a raster, optionally smoothed."""
+    t = scene.terrain
+    kind = str(t.kind)
+    if kind == "dem":
+        from .dem.raster import read_dem
+
+        terrain = read_dem(t.path, crop=tuple(t.crop) or None, resolution=t.resolution or None)
+    elif kind == "curved_chute":
+        terrain = dem.curved_chute(nx=t.nx, ny=t.ny, dx=t.dx / t.length_scale, length_scale=t.length_scale)
+    elif kind == "inclined_plane":
+        terrain = dem.inclined_plane(t.nx, t.ny, t.dx, slope_deg=t.slope_deg)
+    elif kind == "flat":
+        terrain = dem.flat(t.nx, t.ny, t.dx)
+    elif kind == "parabolic_bowl":
+        terrain = dem.parabolic_bowl(t.nx, t.ny, t.dx, curvature=t.bowl_curvature)
+    elif kind == "rugged":
+        terrain = dem.rugged(t.nx, t.ny, t.dx, amplitude=t.rugged_amplitude, base_slope_deg=t.slope_deg,
+                             seed=t.seed)
+    else:  # the scene parser only admits the kinds above
+        raise SceneError(f"terrain.kind = {kind!r} is not supported")
+    if t.smoothing_passes:
+        terrain = dem.smooth_terrain(terrain, t.smoothing_passes)
+    return terrain
+
+
+def build_release(scene: Scene, terrain: dem.Terrain) -> np.ndarray:
+    """Initial normal depth h [m] on the terrain grid."""
+    r = scene.release
+    kind = str(r.kind)
+    grid = terrain.grid
+    if kind == "paraboloid":
+        h = dem.paraboloid_cap(grid, r.x, r.y, r.radius_x, r.semi_axis_y, r.height)
+    elif kind == "cylinder":
+        h = dem.cylinder_release(grid, r.x, r.y, r.radius_x, r.height)
+    elif kind == "chute_cap":
+        h = dem.arc_length_cap(grid, terrain.z, r.x, r.y, r.radius_x, r.semi_axis_y, r.height)
+    elif kind == "raster":
+        from .dem.raster import read_release_raster
+
+        return _scaled(read_release_raster(r.path, terrain, thickness_direction=str(r.thickness_direction)),
+                       r.volume, terrain)
+    elif kind == "none":
+        h = np.zeros(grid.shape)
+    else:
+        raise SceneError(f"release.kind = {kind!r} is not supported")
+    if str(r.thickness_direction) == "vertical":
+        h = dem.vertical_to_normal(h, dem.terrain_metrics(terrain.z, grid.dx, grid.dy))
+    return _scaled(h, r.volume, terrain)
+
+
+def _scaled(h: np.ndarray, volume: float, terrain: dem.Terrain) -> np.ndarray:
+    if not volume:
+        return h
+    m = dem.terrain_metrics(terrain.z, terrain.grid.dx, terrain.grid.dy)
+    current = float((h * m.jacobian).sum() * terrain.grid.cell_area)
+    if current <= 0:
+        raise SceneError(f"release.volume = {volume} was asked for, but the release shape has zero volume")
+    return h * (volume / current)
+
+
+def make_solver(scene: Scene, terrain: dem.Terrain, device: str, precision: str):
+    """The compiled specialisation the scene requires, and nothing more."""
+    from .kernels.single_phase import SinglePhaseOptions
+    from .solver import Boundaries, SinglePhaseParameters, SinglePhaseSolver
+
+    ph, nm = scene.physics, scene.numerics
+    model = str(ph.model)
+    if model not in (Model.GRANULAR, Model.FLUID):
+        raise SceneError(
+            f"physics.model = {model!r} is not available yet in this version; allowed now: granular, fluid"
+        )
+    options = SinglePhaseOptions(
+        precision=precision, model=model, limiter=str(nm.limiter), theta=float(nm.theta),
+        flux=str(nm.flux), curvature=bool(ph.curvature), pressure_form=str(ph.pressure_form),
+        earth_pressure=str(ph.earth_pressure) if model == "granular" else "hydrostatic",
+        fluid_friction=str(ph.fluid_friction) if model == "fluid" else "none",
+        static_face_rule=bool(nm.static_face_rule),
+    )
+    parameters = SinglePhaseParameters(
+        gravity=ph.gravity, basal_friction_deg=ph.basal_friction_angle,
+        internal_friction_deg=ph.internal_friction_angle, earth_pressure=1.0,
+        dry_depth=nm.dry_tolerance, desingularisation_depth=nm.desingularisation_depth,
+        manning_n=ph.manning_n, navier_k=ph.navier_coefficient, cfl=nm.cfl, max_dt=nm.max_dt,
+    )
+    walls = Boundaries(*(str(getattr(nm, f"boundary_{s}")) == "wall" for s in ("west", "east", "south", "north")))
+    g = terrain.grid
+    return SinglePhaseSolver(terrain.z, g.dx, g.dy, options, parameters, walls, str(nm.integrator), device)
+
+
+@dataclass
+class RunStats:
+    steps: int
+    simulated_time: float
+    wall_time: float
+    cells: int
+    stop_reason: str
+
+    @property
+    def cell_updates_per_second(self) -> float:
+        return self.cells * self.steps / self.wall_time if self.wall_time > 0 else float("nan")
+
+
+class Simulation:
+    """A scene's state on a device and the loop that advances it.
+
+    ``device`` is a Warp device name ("cpu", "cuda", "cuda:0"); ``precision`` overrides
+    ``numerics.precision``. ``terrain`` and ``release_depth`` override what the scene builds.
+    """
+
+    def __init__(self, scene: Scene, device: str = "cpu", precision: str | None = None,
+                 terrain: dem.Terrain | None = None, release_depth: np.ndarray | None = None):
+        self.scene = scene
+        self.device = device
+        self.precision = str(precision or scene.numerics.precision)
+        self.terrain = terrain if terrain is not None else build_terrain(scene)
+        self.grid = self.terrain.grid
+        depth = build_release(scene, self.terrain) if release_depth is None else np.asarray(release_depth, float)
+        self.solver = make_solver(scene, self.terrain, device, self.precision)
+        r = scene.release
+        self.solver.set_state(depth, np.where(depth > 0, r.velocity_x, 0.0), np.where(depth > 0, r.velocity_y, 0.0))
+        self.released_volume = self.solver.volume()
+        self.callbacks: list[Callback] = []
+        self.step = 0
+        self.wall_time = 0.0
+        self._stop_reason: str | None = None
+        self.add_callback(_nan_check, EveryNSteps(scene.run.nan_check_interval), name="nan_check")
+
+    # ------------------------------------------------------------------ callbacks
+
+    def add_callback(self, func, schedule: Schedule, name: str = "") -> Callback:
+        cb = Callback(func, schedule, name or getattr(func, "__name__", "callback"))
+        self.callbacks.append(cb)
+        return cb
+
+    def stop(self, reason: str = "stopped by a callback"):
+        """Ask the loop to stop after the current step (for stop rules and signal handlers)."""
+        self._stop_reason = reason
+
+    # ------------------------------------------------------------------ loop
+
+    @property
+    def time(self) -> float:
+        return self.solver.time
+
+    def run(self, end_time: float | None = None, max_steps: int | None = None) -> RunStats:
+        end = float(self.scene.run.end_time if end_time is None else end_time)
+        limit = self.scene.run.max_steps if max_steps is None else max_steps
+        self._stop_reason = None
+        start_step = self.step
+        if self.step == 0:
+            for cb in self.callbacks:
+                if cb.schedule.due(self.step, self.time):
+                    cb.func(self)
+        wall0 = _time.perf_counter()
+        reason = "end_time"
+        while self.time < end - time_tolerance(end):
+            target = min(end, next_output_time(self.callbacks, self.time))
+            self.solver.step(target)
+            self.step += 1
+            t = self.time
+            for cb in self.callbacks:
+                if cb.schedule.due(self.step, t):
+                    cb.func(self)
+            if self._stop_reason:
+                reason = self._stop_reason
+                break
+            if limit and self.step - start_step >= limit:
+                reason = "max_steps"
+                break
+        elapsed = _time.perf_counter() - wall0
+        self.wall_time += elapsed
+        for cb in self.callbacks:
+            if cb.schedule.final(self.step, self.time):
+                cb.func(self)
+        return RunStats(self.step - start_step, self.time, elapsed, self.grid.nx * self.grid.ny, reason)
+
+    # ------------------------------------------------------------------ fields
+
+    def field(self, name: str) -> np.ndarray:
+        """A field on the (ny, nx) grid, canonical orientation, physical units (FIELD_UNITS)."""
+        s = self.solver
+        if name == "depth":
+            return s.depth()
+        if name in ("velocity_x", "velocity_y"):
+            return s.velocity()[0 if name.endswith("x") else 1]
+        if name == "speed":
+            vx, vy = s.velocity()
+            return dem.surface_speed(self._metrics, vx, vy)
+        if name in ("momentum_x", "momentum_y"):
+            return s.depth() * s.velocity()[0 if name.endswith("x") else 1]
+        if name == "vertical_depth":
+            return s.depth() / self._metrics.c
+        if name == "free_surface":
+            return self.terrain.z + s.depth() / self._metrics.c
+        raise KeyError(f"unknown field {name!r}; available: {', '.join(FIELD_UNITS)}")
+
+    def fields(self, names) -> dict[str, np.ndarray]:
+        return {n: self.field(n) for n in names}
+
+    @property
+    def _metrics(self):
+        if not hasattr(self, "_metrics_cache"):
+            self._metrics_cache = dem.terrain_metrics(self.terrain.z, self.grid.dx, self.grid.dy)
+        return self._metrics_cache
+
+    def volume(self) -> float:
+        return self.solver.volume()
+
+    def check_finite(self):
+        """Raise SimulationError naming time, step, cell and field where the state is not finite."""
+        for name in self.solver.FIELDS:
+            a = self.solver.interior(name)
+            bad = ~np.isfinite(a)
+            if bad.any():
+                j, i = np.argwhere(bad)[0]
+                x, y = self.grid.x[i], self.grid.y[j]
+                raise SimulationError(
+                    f"non-finite {name} at t = {self.time:.6g} s, step {self.step}, cell [j={j}, i={i}] "
+                    f"(x = {x:.6g}, y = {y:.6g}); {int(bad.sum())} cells affected"
+                )
+
+
+def _nan_check(sim: Simulation):
+    sim.check_finite()
+
+
+__all__ = ["Simulation", "SimulationError", "RunStats", "build_terrain", "build_release", "make_solver",
+           "FIELD_UNITS"]
