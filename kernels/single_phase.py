@@ -548,9 +548,11 @@ def _build(opt: SinglePhaseOptions):
         my_new = base_weight * my_base[j, i] + stage_weight * my_star
 
         if q_new < real(0.0):
-            # the draining factor makes this round-off only; it is counted, never silent
-            wp.atomic_add(negative_count, 0, 1)
+            # the draining factor leaves only round-off here: its mass is summed, and a clip beyond
+            # 1% of the dry tolerance (a real positivity failure) is counted, never silent
             wp.atomic_add(negative_mass, 0, wp.float64(-q_new))
+            if -q_new > real(0.01) * p.dry_depth * jac0:
+                wp.atomic_add(negative_count, 0, 1)
             q_new = real(0.0)
         if q_new < p.dry_depth * jac0:
             mx_new = real(0.0)
@@ -584,6 +586,32 @@ def _build(opt: SinglePhaseOptions):
         vx = desingularised_velocity(h, mx[j, i] / jac, p)
         vy = desingularised_velocity(h, my[j, i] / jac, p)
         wp.atomic_max(speed_max, 0, cell_speed(h, vx, vy, zx[j, i], zy[j, i], p))
+
+    @wp.kernel(module=module)
+    def accumulate_maxima(
+        q: wp.array2d(dtype=real), mx: wp.array2d(dtype=real), my: wp.array2d(dtype=real),
+        zx: wp.array2d(dtype=real), zy: wp.array2d(dtype=real), p: Params,
+        time: wp.array(dtype=wp.float64), arrival_depth: real,
+        max_depth: wp.array2d(dtype=real), max_speed: wp.array2d(dtype=real),
+        arrival_time: wp.array2d(dtype=wp.float64),
+    ):
+        """Hazard maxima on the device after every step: max depth, max 3-D speed, and the first
+        time the depth exceeded ``arrival_depth`` (negative while never reached)."""
+        jj, ii = wp.tid()
+        j = jj + G
+        i = ii + G
+        gx = zx[j, i]
+        gy = zy[j, i]
+        jac = normal_c_inv(gx, gy)
+        h = q[j, i] / jac
+        vx = desingularised_velocity(h, mx[j, i] / jac, p)
+        vy = desingularised_velocity(h, my[j, i] / jac, p)
+        vz = gx * vx + gy * vy
+        speed = wp.sqrt(vx * vx + vy * vy + vz * vz)
+        max_depth[jj, ii] = wp.max(max_depth[jj, ii], h)
+        max_speed[jj, ii] = wp.max(max_speed[jj, ii], speed)
+        if h > arrival_depth and arrival_time[jj, ii] < wp.float64(0.0):
+            arrival_time[jj, ii] = time[0]
 
     @wp.kernel(module=module)
     def fill_ghosts_x(
@@ -646,7 +674,7 @@ def _build(opt: SinglePhaseOptions):
         static_flags[jg, i] = static_flags[jsrc, i]
 
     return _Kernels(real=real, Params=Params, face_x=face_x, face_y=face_y, drain=drain, update=update,
-                    initial_speed=initial_speed,
+                    initial_speed=initial_speed, accumulate_maxima=accumulate_maxima,
                     fill_ghosts_x=fill_ghosts_x, fill_ghosts_y=fill_ghosts_y)
 
 
@@ -659,6 +687,7 @@ class _Kernels:
     drain: object
     update: object
     initial_speed: object
+    accumulate_maxima: object
     fill_ghosts_x: object
     fill_ghosts_y: object
 

@@ -78,15 +78,13 @@ class SinglePhaseSolver:
 
     def __init__(self, z, dx, dy, options, parameters: SinglePhaseParameters,
                  boundaries: Boundaries = Boundaries(), integrator: str = "rk2", device: str = "cpu"):
-        import warp as wp
-
+        from ._warp import init_warp
         from .kernels.single_phase import FACE_COMPONENTS
         from .kernels.single_phase import GHOST as KG
         from .kernels.single_phase import build_single_phase, earth_pressure_coefficients
 
         assert KG == GHOST
-        wp.config.quiet = True
-        wp.init()
+        wp = init_warp()
         if integrator not in RK_STAGES:
             raise ValueError(f"integrator {integrator!r} is not one of {', '.join(RK_STAGES)}")
         self.wp = wp
@@ -214,6 +212,34 @@ class SinglePhaseSolver:
     def negative_depth_events(self) -> tuple[int, float]:
         return int(self.negative_count.numpy()[0]), float(self.negative_mass.numpy()[0])
 
+    # ------------------------------------------------------------------ hazard maxima
+
+    def track_maxima(self, arrival_depth: float):
+        """Start accumulating max depth, max speed and arrival time on the device."""
+        wp = self.wp
+        shape = (self.ny, self.nx)
+        self.max_depth = wp.zeros(shape, dtype=self.real, device=self.device)
+        self.max_speed = wp.zeros(shape, dtype=self.real, device=self.device)
+        self.arrival_time = wp.full(shape, -1.0, dtype=wp.float64, device=self.device)
+        self.arrival_depth = self.real(arrival_depth)
+        self._accumulate()
+
+    def _accumulate(self):
+        s = self.state
+        self.wp.launch(self.kernels.accumulate_maxima, dim=(self.ny, self.nx), inputs=[
+            s["q"], s["mx"], s["my"], self.geometry["zx"], self.geometry["zy"], self.params,
+            self.time_arr, self.arrival_depth, self.max_depth, self.max_speed, self.arrival_time],
+            device=self.device)
+
+    def maxima(self) -> dict[str, np.ndarray]:
+        """max_depth [m], max_speed [m/s], arrival_time [s] (NaN where never reached)."""
+        arrival = self.arrival_time.numpy().astype(np.float64)
+        return {
+            "max_depth": self.max_depth.numpy().astype(np.float64),
+            "max_speed": self.max_speed.numpy().astype(np.float64),
+            "arrival_time": np.where(arrival < 0, np.nan, arrival),
+        }
+
     # ------------------------------------------------------------------ stepping
 
     def _fill_ghosts(self, b: int):
@@ -271,4 +297,6 @@ class SinglePhaseSolver:
                 self.speed_max, int(last), self.negative_count, self.negative_mass,
             ], device=self.device)
             self._fill_ghosts(dst)
+        if hasattr(self, "max_depth"):
+            self._accumulate()
         self.steps += 1
