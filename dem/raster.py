@@ -68,7 +68,7 @@ class RasterWarning(UserWarning):
 
 
 def _notice(message: str) -> None:
-    log.warning(message)
+    log.info(message)
     warnings.warn(message, RasterWarning, stacklevel=3)
 
 
@@ -279,29 +279,37 @@ def fill_nearest(values: np.ndarray) -> np.ndarray:
     return z
 
 
-def _bilinear(values: np.ndarray, grid: Grid, x: np.ndarray, y: np.ndarray, outside=np.nan) -> np.ndarray:
-    """Bilinear interpolation of cell-centre ``values`` on ``grid`` at the grid points (x, y).
+def _sample(values: np.ndarray, grid: Grid, x, y, outside=np.nan, method: str = "bilinear") -> np.ndarray:
+    """Interpolate cell-centre ``values`` on ``grid`` at the points (x, y) (arrays of one shape).
 
-    Points within half a cell beyond the outermost centres take the edge value (clamped);
-    points beyond the cell-edge extent get ``outside``. Returns shape (len(y), len(x)).
+    "bilinear" or "nearest". Points within half a cell beyond the outermost centres take the
+    edge value (clamped); points beyond the cell-edge extent get ``outside``.
     """
-    def axis(coord, origin, spacing, n):
-        f = (np.asarray(coord, dtype=np.float64) - origin) / spacing
-        inside = (f >= -0.5 - 1e-9) & (f <= n - 0.5 + 1e-9)
-        f = np.clip(f, 0.0, n - 1.0)
-        k = np.minimum(np.floor(f).astype(np.int64), n - 2)
-        return k, f - k, inside
-
-    i, wx, in_x = axis(x, grid.x0, grid.dx, grid.nx)
-    j, wy, in_y = axis(y, grid.y0, grid.dy, grid.ny)
-    v = values
-    wx, wy = wx[None, :], wy[:, None]
-    out = (
-        (1.0 - wy) * ((1.0 - wx) * v[np.ix_(j, i)] + wx * v[np.ix_(j, i + 1)])
-        + wy * ((1.0 - wx) * v[np.ix_(j + 1, i)] + wx * v[np.ix_(j + 1, i + 1)])
-    )
-    out[~(in_y[:, None] & in_x[None, :])] = outside
+    x = np.asarray(x, dtype=np.float64)
+    y = np.asarray(y, dtype=np.float64)
+    fi = (x - grid.x0) / grid.dx
+    fj = (y - grid.y0) / grid.dy
+    with np.errstate(invalid="ignore"):
+        inside = (fi >= -0.5 - 1e-9) & (fi <= grid.nx - 0.5 + 1e-9) & (fj >= -0.5 - 1e-9) & (fj <= grid.ny - 0.5 + 1e-9)
+    fi = np.clip(np.nan_to_num(fi), 0.0, grid.nx - 1.0)
+    fj = np.clip(np.nan_to_num(fj), 0.0, grid.ny - 1.0)
+    if method == "nearest":
+        out = values[np.rint(fj).astype(np.int64), np.rint(fi).astype(np.int64)].astype(np.float64)
+    else:
+        i = np.minimum(np.floor(fi).astype(np.int64), grid.nx - 2)
+        j = np.minimum(np.floor(fj).astype(np.int64), grid.ny - 2)
+        wx, wy = fi - i, fj - j
+        out = (1.0 - wy) * ((1.0 - wx) * values[j, i] + wx * values[j, i + 1]) + wy * (
+            (1.0 - wx) * values[j + 1, i] + wx * values[j + 1, i + 1]
+        )
+    out[~inside] = outside
     return out
+
+
+def _bilinear(values: np.ndarray, grid: Grid, x: np.ndarray, y: np.ndarray, outside=np.nan, method="bilinear") -> np.ndarray:
+    """`_sample` at the grid points of the 1-D coordinates x (columns) and y (rows)."""
+    X, Y = np.meshgrid(np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64), indexing="xy")
+    return _sample(values, grid, X, Y, outside=outside, method=method)
 
 
 def _square_grid(grid: Grid, spacing: float) -> Grid:
@@ -316,41 +324,34 @@ def _square_grid(grid: Grid, spacing: float) -> Grid:
 def _reproject_canonical(values, grid: Grid, src_crs, dst_crs, dst_grid=None, resolution=None, resampling="bilinear"):
     """Warp canonical ``values`` from (grid, src_crs) to dst_crs; NaN outside the source footprint.
 
-    Without ``dst_grid`` the destination is GDAL's suggested square-pixel grid (or
-    ``resolution``). Returns (canonical values, destination Grid).
+    Every destination cell centre is transformed exactly (PROJ, no approximate transformer)
+    into the source CRS and interpolated there (`_sample`). Without ``dst_grid`` the
+    destination is GDAL's suggested square-cell grid covering the footprint (or of cell size
+    ``resolution``). Returns (canonical values, destination Grid), or (None, None) if the
+    destination would have fewer than 3 x 3 cells.
     """
-    from rasterio.warp import Resampling, calculate_default_transform, reproject
+    from rasterio.warp import calculate_default_transform, transform
 
-    src_transform = _affine(grid_transform(grid, north_up=True))
     if dst_grid is None:
         left, bottom, right, top = grid.extent
         kwargs = {"resolution": resolution} if resolution else {}
-        transform, width, height = calculate_default_transform(
+        affine, width, height = calculate_default_transform(
             src_crs, dst_crs, grid.nx, grid.ny, left, bottom, right, top, **kwargs
         )
-        if abs(abs(transform.a) - abs(transform.e)) > 1e-9 * abs(transform.a):
-            spacing = min(abs(transform.a), abs(transform.e))
-            transform, width, height = calculate_default_transform(
-                src_crs, dst_crs, grid.nx, grid.ny, left, bottom, right, top, resolution=spacing
+        if abs(abs(affine.a) - abs(affine.e)) > 1e-9 * abs(affine.a):
+            affine, width, height = calculate_default_transform(
+                src_crs, dst_crs, grid.nx, grid.ny, left, bottom, right, top, resolution=min(abs(affine.a), abs(affine.e))
             )
         if min(width, height) < MIN_CELLS:
             return None, None
-        dy = abs(transform.e)
-        dst_grid = Grid(nx=width, ny=height, dx=transform.a, dy=dy, x0=transform.c + 0.5 * transform.a,
-                        y0=transform.f - height * dy + 0.5 * dy)
-    destination = np.full(dst_grid.shape, np.nan)
-    reproject(
-        np.ascontiguousarray(values[::-1]),
-        destination,
-        src_transform=src_transform,
-        src_crs=src_crs,
-        src_nodata=np.nan,
-        dst_transform=_affine(grid_transform(dst_grid, north_up=True)),
-        dst_crs=dst_crs,
-        dst_nodata=np.nan,
-        resampling=getattr(Resampling, resampling),
-    )
-    return destination[::-1].copy(), dst_grid
+        dy = abs(affine.e)
+        dst_grid = Grid(nx=width, ny=height, dx=affine.a, dy=dy, x0=affine.c + 0.5 * affine.a,
+                        y0=affine.f - height * dy + 0.5 * dy)
+    X, Y = dst_grid.meshgrid()
+    xs, ys = transform(dst_crs, src_crs, X.ravel(), Y.ravel())
+    xs = np.asarray(xs, dtype=np.float64).reshape(X.shape)
+    ys = np.asarray(ys, dtype=np.float64).reshape(X.shape)
+    return _sample(values, grid, xs, ys, outside=np.nan, method=resampling), dst_grid
 
 
 # --------------------------------------------------------------------------------------------
@@ -869,14 +870,7 @@ def _on_output_grid(values: np.ndarray, terrain: Terrain, on: str, resampling: s
         out, _ = _reproject_canonical(values, terrain.grid, _to_crs(terrain.crs, "terrain"), _to_crs(crs_wkt, "input"),
                                       dst_grid=out_grid, resampling=resampling)
     elif md.get("resampled"):
-        if resampling == "nearest":
-            i = np.clip(np.rint((out_grid.x - terrain.grid.x0) / terrain.grid.dx).astype(int), 0, terrain.grid.nx - 1)
-            j = np.clip(np.rint((out_grid.y - terrain.grid.y0) / terrain.grid.dy).astype(int), 0, terrain.grid.ny - 1)
-            out = values[np.ix_(j, i)]
-            left, bottom, right, top = terrain.grid.extent
-            out[~((out_grid.y >= bottom) & (out_grid.y <= top))[:, None] | ~((out_grid.x >= left) & (out_grid.x <= right))[None, :]] = np.nan
-        else:
-            out = _bilinear(values, terrain.grid, out_grid.x, out_grid.y)
+        out = _bilinear(values, terrain.grid, out_grid.x, out_grid.y, method=resampling)
     else:  # identical grid or a crop of it: place the window exactly
         j0, i0, ny, nx = md.get("window", (0, 0) + terrain.grid.shape)
         out = np.full(out_grid.shape, np.nan)

@@ -2,7 +2,7 @@
 
 ``choose_dt`` reads the largest signal speed of the last step (``max a/Delta`` over cells,
 MODEL §5.4), picks ``dt = cfl / speed`` (capped by ``max_dt`` when > 0), shortens it to land
-exactly on ``target``, advances ``time`` and resets the speed accumulator for the next step.
+exactly on ``target``, advances ``time`` and the step counter (steps with dt > 0), and resets the speed accumulator for the next step.
 """
 
 from typing import Any
@@ -18,8 +18,12 @@ def choose_dt(
     cfl: wp.float64,
     max_dt: wp.float64,
     dt: wp.array(dtype=wp.float64),
+    steps: wp.array(dtype=wp.int64),
 ):
-    speed = wp.float64(speed_max[0])
+    speed = wp.float64(0.0)
+    for k in range(speed_max.shape[0]):  # one slot per band of rows
+        speed = wp.max(speed, wp.float64(speed_max[k]))
+        speed_max[k] = speed_max.dtype(0.0)
     step = wp.float64(1.0e300)
     if speed > wp.float64(0.0):
         step = cfl / speed
@@ -35,4 +39,5 @@ def choose_dt(
     else:
         dt[0] = step
         time[0] = time[0] + step
-    speed_max[0] = speed_max.dtype(0.0)
+    if dt[0] > wp.float64(0.0):
+        steps[0] = steps[0] + wp.int64(1)

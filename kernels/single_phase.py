@@ -314,10 +314,12 @@ def _build(opt: SinglePhaseOptions):
         static_flags: wp.array2d(dtype=wp.int32),
         zx: wp.array2d(dtype=real), zy: wp.array2d(dtype=real),
         d_west: wp.array2d(dtype=real), d_east: wp.array2d(dtype=real),
-        p: Params, faces: wp.array3d(dtype=real),
+        p: Params, faces: wp.array3d(dtype=real), row0: int, col0: int,
     ):
         """Faces between columns i-1 and i (i = 0..nx) of interior row j; x is the normal."""
         j, i = wp.tid()
+        j += row0
+        i += col0
         row = j + G
         h = vec4()
         c = vec4()
@@ -359,11 +361,13 @@ def _build(opt: SinglePhaseOptions):
         static_flags: wp.array2d(dtype=wp.int32),
         zx: wp.array2d(dtype=real), zy: wp.array2d(dtype=real),
         d_south: wp.array2d(dtype=real), d_north: wp.array2d(dtype=real),
-        p: Params, faces: wp.array3d(dtype=real),
+        p: Params, faces: wp.array3d(dtype=real), row0: int, col0: int,
     ):
         """Faces between rows j-1 and j (j = 0..ny) of interior column i; y is the normal
         (the x code with the components swapped)."""
         j, i = wp.tid()
+        j += row0
+        i += col0
         col = i + G
         h = vec4()
         c = vec4()
@@ -402,11 +406,13 @@ def _build(opt: SinglePhaseOptions):
     @wp.kernel(module=module)
     def drain(
         q: wp.array2d(dtype=real), fx: wp.array3d(dtype=real), fy: wp.array3d(dtype=real),
-        dt_arr: wp.array(dtype=wp.float64), p: Params, theta: wp.array2d(dtype=real),
+        dt_arr: wp.array(dtype=wp.float64), p: Params, theta: wp.array2d(dtype=real), row0: int, col0: int,
     ):
         """Draining factor (Bollermann, Chen, Kurganov & Noelle 2013): the share of each
         outgoing mass flux a cell can pay this sub-step, so depths never become negative."""
         j, i = wp.tid()
+        j += row0
+        i += col0
         dt = real(dt_arr[0])
         out = (wp.max(fx[0, j, i + 1], real(0.0)) + wp.max(-fx[0, j, i], real(0.0))) * p.inv_dx
         out += (wp.max(fy[0, j + 1, i], real(0.0)) + wp.max(-fy[0, j, i], real(0.0))) * p.inv_dy
@@ -427,7 +433,7 @@ def _build(opt: SinglePhaseOptions):
     @wp.kernel(module=module)
     def update(
         q_in: wp.array2d(dtype=real), mx_in: wp.array2d(dtype=real), my_in: wp.array2d(dtype=real),
-        q_base: wp.array2d(dtype=real), mx_base: wp.array2d(dtype=real), my_base: wp.array2d(dtype=real),
+        static_in: wp.array2d(dtype=wp.int32), q_base: wp.array2d(dtype=real), mx_base: wp.array2d(dtype=real), my_base: wp.array2d(dtype=real),
         fx: wp.array3d(dtype=real), fy: wp.array3d(dtype=real), theta: wp.array2d(dtype=real),
         zx: wp.array2d(dtype=real), zy: wp.array2d(dtype=real),
         zxx: wp.array2d(dtype=real), zxy: wp.array2d(dtype=real), zyy: wp.array2d(dtype=real),
@@ -436,13 +442,26 @@ def _build(opt: SinglePhaseOptions):
         static_out: wp.array2d(dtype=wp.int32),
         speed_max: wp.array(dtype=real), with_speed: int,
         negative_count: wp.array(dtype=wp.int32), negative_mass: wp.array(dtype=wp.float64),
+        row0: int, col0: int, slot: int,
     ):
         """One Euler sub-step U* = U_in + dt L(U_in), friction-clipped, then
-        U_out = base_weight U_base + stage_weight U* (SSP Runge-Kutta, MODEL §5.4)."""
+        U_out = base_weight U_base + stage_weight U* (SSP Runge-Kutta, MODEL §5.4).
+
+        Reductions go to element ``slot`` of their arrays: one slot per band of rows launched
+        from its own CPU thread (Warp's CPU atomics are not atomic across threads)."""
         jj, ii = wp.tid()
+        jj += row0
+        ii += col0
         j = jj + G
         i = ii + G
         dt = real(dt_arr[0])
+        if dt == real(0.0):
+            # a step after the target time was reached (CUDA graph chunks): exactly nothing
+            q_out[j, i] = q_in[j, i]
+            mx_out[j, i] = mx_in[j, i]
+            my_out[j, i] = my_in[j, i]
+            static_out[j, i] = static_in[j, i]
+            return
         zx0 = zx[j, i]
         zy0 = zy[j, i]
         c0 = normal_c(zx0, zy0)
@@ -550,9 +569,9 @@ def _build(opt: SinglePhaseOptions):
         if q_new < real(0.0):
             # the draining factor leaves only round-off here: its mass is summed, and a clip beyond
             # 1% of the dry tolerance (a real positivity failure) is counted, never silent
-            wp.atomic_add(negative_mass, 0, wp.float64(-q_new))
+            wp.atomic_add(negative_mass, slot, wp.float64(-q_new))
             if -q_new > real(0.01) * p.dry_depth * jac0:
-                wp.atomic_add(negative_count, 0, 1)
+                wp.atomic_add(negative_count, slot, 1)
             q_new = real(0.0)
         if q_new < p.dry_depth * jac0:
             mx_new = real(0.0)
@@ -569,7 +588,7 @@ def _build(opt: SinglePhaseOptions):
             h_new = q_new / jac0
             vxn = desingularised_velocity(h_new, mx_new / jac0, p)
             vyn = desingularised_velocity(h_new, my_new / jac0, p)
-            wp.atomic_max(speed_max, 0, cell_speed(h_new, vxn, vyn, zx0, zy0, p))
+            wp.atomic_max(speed_max, slot, cell_speed(h_new, vxn, vyn, zx0, zy0, p))
 
     @wp.kernel(module=module)
     def initial_speed(
@@ -593,11 +612,13 @@ def _build(opt: SinglePhaseOptions):
         zx: wp.array2d(dtype=real), zy: wp.array2d(dtype=real), p: Params,
         time: wp.array(dtype=wp.float64), arrival_depth: real,
         max_depth: wp.array2d(dtype=real), max_speed: wp.array2d(dtype=real),
-        arrival_time: wp.array2d(dtype=wp.float64),
+        arrival_time: wp.array2d(dtype=wp.float64), row0: int, col0: int,
     ):
         """Hazard maxima on the device after every step: max depth, max 3-D speed, and the first
         time the depth exceeded ``arrival_depth`` (negative while never reached)."""
         jj, ii = wp.tid()
+        jj += row0
+        ii += col0
         j = jj + G
         i = ii + G
         gx = zx[j, i]
@@ -612,6 +633,16 @@ def _build(opt: SinglePhaseOptions):
         max_speed[jj, ii] = wp.max(max_speed[jj, ii], speed)
         if h > arrival_depth and arrival_time[jj, ii] < wp.float64(0.0):
             arrival_time[jj, ii] = time[0]
+
+    @wp.kernel(module=module)
+    def wet_bounds(q: wp.array2d(dtype=real), bounds: wp.array(dtype=wp.int32)):
+        """Row and column bounds (min row, max row, min col, max col) of cells with mass."""
+        jj, ii = wp.tid()
+        if q[jj + G, ii + G] > real(0.0):
+            wp.atomic_min(bounds, 0, jj)
+            wp.atomic_max(bounds, 1, jj)
+            wp.atomic_min(bounds, 2, ii)
+            wp.atomic_max(bounds, 3, ii)
 
     @wp.kernel(module=module)
     def fill_ghosts_x(
@@ -674,7 +705,7 @@ def _build(opt: SinglePhaseOptions):
         static_flags[jg, i] = static_flags[jsrc, i]
 
     return _Kernels(real=real, Params=Params, face_x=face_x, face_y=face_y, drain=drain, update=update,
-                    initial_speed=initial_speed, accumulate_maxima=accumulate_maxima,
+                    initial_speed=initial_speed, accumulate_maxima=accumulate_maxima, wet_bounds=wet_bounds,
                     fill_ghosts_x=fill_ghosts_x, fill_ghosts_y=fill_ghosts_y)
 
 
@@ -688,6 +719,7 @@ class _Kernels:
     update: object
     initial_speed: object
     accumulate_maxima: object
+    wet_bounds: object
     fill_ghosts_x: object
     fill_ghosts_y: object
 

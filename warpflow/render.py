@@ -89,7 +89,7 @@ def render_deposit(
 
     Cells with depth <= ``threshold`` (or NaN) are drawn in a plain terrain grey. A colour bar
     gives the depth in ``units``; a scale bar along the southern edge and the axes give
-    metres (z is drawn ``vertical_exaggeration`` times, the axes show true elevation).
+    metres (z is drawn ``vertical_exaggeration`` times; the z axis is labelled in true metres).
     Returns the path written.
     """
     _prefer_egl_without_display()
@@ -112,6 +112,9 @@ def render_deposit(
     shown = np.where(np.isfinite(depth) & (depth > threshold), depth, np.nan)
     # pv.StructuredGrid orders the points of (ny, nx) meshgrid arrays in Fortran order.
     surface.point_data["depth"] = shown.ravel(order="F")
+    nodata_mask = terrain.metadata.get("nodata_mask") if hasattr(terrain, "metadata") else None
+    if nodata_mask is not None and np.any(nodata_mask) and not np.all(nodata_mask):
+        surface.hide_points(np.asarray(nodata_mask, dtype=bool).ravel(order="F"))  # filled DEM holes
 
     plotter = pv.Plotter(off_screen=True, window_size=tuple(int(v) for v in window_size))
     plotter.set_background("white")
@@ -133,11 +136,13 @@ def render_deposit(
             "title": f"deposit depth [{units}]",
             "color": "black",
             "vertical": True,
-            "position_x": 0.88,
+            "position_x": 0.86,
             "position_y": 0.2,
             "height": 0.6,
             "width": 0.06,
             "fmt": "%.3g",
+            "title_font_size": max(10, int(window_size[1]) // 45),
+            "label_font_size": max(9, int(window_size[1]) // 55),
         },
     )
     width_x = (grid.nx - 1) * grid.dx
@@ -148,12 +153,13 @@ def render_deposit(
         y_bar = -0.08 * width_y
         plotter.add_ruler(
             (0.05 * width_x, y_bar, z_low), (0.05 * width_x + bar, y_bar, z_low),
-            title=f"{bar:g} m", number_labels=2, show_labels=True, font_size_factor=0.6,
-            label_size_factor=0.6, tick_length=5,
+            title=f"{bar:g} m", number_labels=2, show_labels=False, font_size_factor=0.6, tick_length=5,
         )
     plotter.show_bounds(
-        xtitle=f"X - {x_origin:.0f} [m]", ytitle=f"Y - {y_origin:.0f} [m]",
-        ztitle="Z [m]" if vertical_exaggeration == 1.0 else f"Z x{vertical_exaggeration:g} [m]",
+        xtitle="X [m]" if x_origin == 0 else f"X - {x_origin:.0f} [m]",
+        ytitle="Y [m]" if y_origin == 0 else f"Y - {y_origin:.0f} [m]",
+        ztitle="Z [m]" if vertical_exaggeration == 1.0 else f"Z [m] (drawn x{vertical_exaggeration:g})",
+        axes_ranges=[0.0, width_x, 0.0, width_y, float(z.min()), float(z.max())],  # true elevations
         color="black", font_size=10, location="outer", fmt="%.0f",
     )
     if title:
@@ -163,7 +169,8 @@ def render_deposit(
     plotter.camera.focal_point = centre
     plotter.camera.position = (centre[0] + 0.35 * distance, centre[1] - 0.8 * distance, centre[2] + 0.9 * distance)
     plotter.camera.up = (0.0, 0.0, 1.0)
-    plotter.reset_camera_clipping_range()
+    plotter.reset_camera()  # keeps the view direction, fits everything in the window
+    plotter.camera.zoom(0.95)
     path_png = Path(path_png)
     path_png.parent.mkdir(parents=True, exist_ok=True)
     plotter.screenshot(str(path_png))

@@ -709,6 +709,12 @@ class NumericsConfig(_Section):
     boundary_east: Boundary = _param(Boundary.OPEN, "boundary at x = xmax")
     boundary_south: Boundary = _param(Boundary.OPEN, "boundary at y = ymin")
     boundary_north: Boundary = _param(Boundary.OPEN, "boundary at y = ymax")
+    active_region: bool = _param(
+        True, "compute only the bounding box of the wet cells plus a halo (identical results)"
+    )
+    cpu_threads: int = _param(
+        0, "CPU worker threads launching bands of rows; 0 = one per core", range=_non_negative()
+    )
 
     @property
     def desingularisation_depth(self) -> float:

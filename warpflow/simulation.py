@@ -9,6 +9,7 @@ physical units through `field`.
 
 from __future__ import annotations
 
+import os
 import time as _time
 from dataclasses import dataclass
 
@@ -122,7 +123,18 @@ def make_solver(scene: Scene, terrain: dem.Terrain, device: str, precision: str)
     )
     walls = Boundaries(*(str(getattr(nm, f"boundary_{s}")) == "wall" for s in ("west", "east", "south", "north")))
     g = terrain.grid
-    return SinglePhaseSolver(terrain.z, g.dx, g.dy, options, parameters, walls, str(nm.integrator), device)
+    return SinglePhaseSolver(terrain.z, g.dx, g.dy, options, parameters, walls, str(nm.integrator), device,
+                             threads=cpu_threads(nm.cpu_threads), active_region=nm.active_region)
+
+
+def cpu_threads(requested: int) -> int:
+    """Worker threads for CPU launches: ``requested``, or one per available core when 0."""
+    if requested:
+        return requested
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not Linux
+        return max(1, os.cpu_count() or 1)
 
 
 @dataclass
@@ -191,10 +203,11 @@ class Simulation:
                     cb.func(self)
         wall0 = _time.perf_counter()
         reason = "end_time"
+        chunk = 1 if self.solver.device.is_cpu else self.solver.region_refresh
         while self.time < end - time_tolerance(end):
             target = min(end, next_output_time(self.callbacks, self.time))
-            self.solver.step(target)
-            self.step += 1
+            steps = self.solver.advance(target, max_steps=chunk)
+            self.step += steps
             t = self.time
             for cb in self.callbacks:
                 if cb.schedule.due(self.step, t):

@@ -14,6 +14,8 @@ import numpy as np
 
 from .dem.metrics import pad_bed, terrain_metrics
 
+MAX_BANDS = 64  # reduction slots: one per band of rows launched from its own CPU thread
+MIN_BAND_CELLS = 1 << 15  # below this many cells per band, threads cost more than they save
 GHOST = 2  # must equal kernels.single_phase.GHOST (checked at construction)
 
 # SSP Runge-Kutta stages as (base_weight, stage_weight): U_out = a U^n + b (U_in + dt L(U_in))
@@ -77,7 +79,8 @@ class SinglePhaseSolver:
     FIELDS = ("q", "mx", "my")
 
     def __init__(self, z, dx, dy, options, parameters: SinglePhaseParameters,
-                 boundaries: Boundaries = Boundaries(), integrator: str = "rk2", device: str = "cpu"):
+                 boundaries: Boundaries = Boundaries(), integrator: str = "rk2", device: str = "cpu",
+                 threads: int = 1, active_region: bool = False):
         from ._warp import init_warp
         from .kernels.single_phase import FACE_COMPONENTS
         from .kernels.single_phase import GHOST as KG
@@ -121,10 +124,22 @@ class SinglePhaseSolver:
         self.time_arr = wp.zeros(1, dtype=wp.float64, device=self.device)
         self.dt_arr = wp.zeros(1, dtype=wp.float64, device=self.device)
         self.target_arr = wp.zeros(1, dtype=wp.float64, device=self.device)
-        self.speed_max = wp.zeros(1, dtype=self.real, device=self.device)
-        self.negative_count = wp.zeros(1, dtype=wp.int32, device=self.device)
-        self.negative_mass = wp.zeros(1, dtype=wp.float64, device=self.device)
-        self.steps = 0
+        self.speed_max = wp.zeros(MAX_BANDS, dtype=self.real, device=self.device)
+        self.negative_count = wp.zeros(MAX_BANDS, dtype=wp.int32, device=self.device)
+        self.negative_mass = wp.zeros(MAX_BANDS, dtype=wp.float64, device=self.device)
+        self.step_count = wp.zeros(1, dtype=wp.int64, device=self.device)
+        self.max_depth = None
+        self.threads = max(1, int(threads)) if self.device.is_cpu else 1
+        self._pool = None
+        if self.threads > 1:
+            from concurrent.futures import ThreadPoolExecutor
+
+            self._pool = ThreadPoolExecutor(max_workers=self.threads, thread_name_prefix="warpflow-band")
+        self.active_region = bool(active_region)
+        self.region_refresh = 8 if self.device.is_cpu else 32
+        self.use_graphs = True
+        self._graphs = {}
+        self._bounds = wp.zeros(4, dtype=wp.int32, device=self.device)
 
         k_act, k_pass = earth_pressure_coefficients(parameters.internal_friction_deg,
                                                     parameters.basal_friction_deg) \
@@ -210,7 +225,7 @@ class SinglePhaseSolver:
         return float(self.dt_arr.numpy()[0])
 
     def negative_depth_events(self) -> tuple[int, float]:
-        return int(self.negative_count.numpy()[0]), float(self.negative_mass.numpy()[0])
+        return int(self.negative_count.numpy().sum()), float(self.negative_mass.numpy().sum())
 
     # ------------------------------------------------------------------ hazard maxima
 
@@ -228,7 +243,7 @@ class SinglePhaseSolver:
         s = self.state
         self.wp.launch(self.kernels.accumulate_maxima, dim=(self.ny, self.nx), inputs=[
             s["q"], s["mx"], s["my"], self.geometry["zx"], self.geometry["zy"], self.params,
-            self.time_arr, self.arrival_depth, self.max_depth, self.max_speed, self.arrival_time],
+            self.time_arr, self.arrival_depth, self.max_depth, self.max_speed, self.arrival_time, 0, 0],
             device=self.device)
 
     def maxima(self) -> dict[str, np.ndarray]:
@@ -263,40 +278,149 @@ class SinglePhaseSolver:
                   inputs=[s["q"], s["mx"], s["my"], self.geometry["zx"], self.geometry["zy"],
                           self.params, self.speed_max], device=self.device)
 
-    def step(self, t_target: float):
-        """Advance one full Runge-Kutta step, dt = CFL-limited and shortened to land on t_target."""
+    # ------------------------------------------------------------------ regions
+
+    def full_region(self):
+        return (0, self.ny, 0, self.nx)
+
+    def wet_region(self, halo: int):
+        """Bounding box (r0, r1, c0, c1) of cells with any mass, grown by ``halo`` cells
+        (clipped to the grid), or None when the domain is empty."""
+        if self.device.is_cuda:  # reduce on the device, copy 4 integers
+            big = np.iinfo(np.int32).max
+            self._bounds.assign(np.array([big, -1, big, -1], dtype=np.int32))
+            self.wp.launch(self.kernels.wet_bounds, dim=(self.ny, self.nx), inputs=[self.state["q"], self._bounds],
+                           device=self.device)
+            rmin, rmax, cmin, cmax = (int(v) for v in self._bounds.numpy())
+            if rmax < 0:
+                return None
+        else:
+            q = self.state["q"].numpy()[GHOST:-GHOST, GHOST:-GHOST]
+            rows = np.flatnonzero(q.any(axis=1))
+            if rows.size == 0:
+                return None
+            cols = np.flatnonzero(q.any(axis=0))
+            rmin, rmax, cmin, cmax = rows[0], rows[-1], cols[0], cols[-1]
+        return (max(0, rmin - halo), min(self.ny, rmax + 1 + halo),
+                max(0, cmin - halo), min(self.nx, cmax + 1 + halo))
+
+    def _launch(self, kernel, dim, inputs):
+        self.wp.launch(kernel, dim=dim, inputs=inputs, device=self.device)
+
+    def _bands(self, r0: int, r1: int, c0: int, c1: int):
+        n = max(1, min(self.threads, MAX_BANDS, (r1 - r0) * (c1 - c0) // MIN_BAND_CELLS))
+        edges = [r0 + (r1 - r0) * k // n for k in range(n + 1)]
+        return list(zip(edges[:-1], edges[1:]))
+
+    def _phase(self, launches):
+        """Run independent launches (bands of one kernel): in worker threads on the CPU (Warp
+        releases the GIL during a CPU launch), in order on CUDA."""
+        if self._pool is None or len(launches) == 1:
+            for launch in launches:
+                self._launch(*launch)
+            return
+        for f in [self._pool.submit(self._launch, *launch) for launch in launches]:
+            f.result()
+
+    def _step_launches(self, region):
+        """All launches of one Runge-Kutta step restricted to ``region`` (cells outside are dry
+        and stay dry, see `advance`)."""
         from .kernels.clock import choose_dt
 
-        wp = self.wp
-        self.target_arr.fill_(float(t_target))
-        prm = self.parameters
-        wp.launch(choose_dt, dim=1, inputs=[self.speed_max, self.time_arr, self.target_arr,
-                                            wp.float64(prm.cfl), wp.float64(prm.max_dt), self.dt_arr],
-                  device=self.device)
-        stages = RK_STAGES[self.integrator]
+        k = self.kernels
         g = self.geometry
+        prm = self.parameters
+        r0, r1, c0, c1 = region
+        self._phase([(choose_dt, 1, [self.speed_max, self.time_arr, self.target_arr, self.wp.float64(prm.cfl),
+                                    self.wp.float64(prm.max_dt), self.dt_arr, self.step_count])])
+        stages = RK_STAGES[self.integrator]
         plan = [(0, 0, 1), (1, 0, 0)] if self.integrator == "rk2" else [(0, 0, 1), (1, 0, 2), (2, 0, 0)]
-        for k, ((a, b), (src, base, dst)) in enumerate(zip(stages, plan)):
-            last = k == len(stages) - 1
+        bands = self._bands(r0, r1, c0, c1)
+        for n, ((a, b), (src, base, dst)) in enumerate(zip(stages, plan)):
+            last = n == len(stages) - 1
             bi, bb, bo = self._buffers[src], self._buffers[base], self._buffers[dst]
-            cells = (self.ny, self.nx)
-            wp.launch(self.kernels.face_x, dim=(self.ny, self.nx + 1), inputs=[
-                bi["q"], bi["mx"], bi["my"], self._static[src], g["zx"], g["zy"],
-                g["d_west"], g["d_east"], self.params, self.faces_x], device=self.device)
-            wp.launch(self.kernels.face_y, dim=(self.ny + 1, self.nx), inputs=[
-                bi["q"], bi["mx"], bi["my"], self._static[src], g["zx"], g["zy"],
-                g["d_south"], g["d_north"], self.params, self.faces_y], device=self.device)
-            wp.launch(self.kernels.drain, dim=cells, inputs=[
-                bi["q"], self.faces_x, self.faces_y, self.dt_arr, self.params, self.theta], device=self.device)
-            wp.launch(self.kernels.update, dim=cells, inputs=[
-                bi["q"], bi["mx"], bi["my"], bb["q"], bb["mx"], bb["my"],
+            self._phase([(k.face_x, (b1 - b0, c1 - c0 + 1), [
+                bi["q"], bi["mx"], bi["my"], self._static[src], g["zx"], g["zy"], g["d_west"], g["d_east"],
+                self.params, self.faces_x, b0, c0]) for b0, b1 in bands])
+            self._phase([(k.face_y, (b1 - b0 + (b1 == r1), c1 - c0), [
+                bi["q"], bi["mx"], bi["my"], self._static[src], g["zx"], g["zy"], g["d_south"], g["d_north"],
+                self.params, self.faces_y, b0, c0]) for b0, b1 in bands])
+            self._phase([(k.drain, (b1 - b0, c1 - c0), [
+                bi["q"], self.faces_x, self.faces_y, self.dt_arr, self.params, self.theta, b0, c0])
+                for b0, b1 in bands])
+            self._phase([(k.update, (b1 - b0, c1 - c0), [
+                bi["q"], bi["mx"], bi["my"], self._static[src], bb["q"], bb["mx"], bb["my"],
                 self.faces_x, self.faces_y, self.theta,
                 g["zx"], g["zy"], g["zxx"], g["zxy"], g["zyy"],
                 self.dt_arr, self.real(a), self.real(b), self.params,
                 bo["q"], bo["mx"], bo["my"], self._static[dst],
-                self.speed_max, int(last), self.negative_count, self.negative_mass,
-            ], device=self.device)
+                self.speed_max, int(last), self.negative_count, self.negative_mass, b0, c0, slot])
+                for slot, (b0, b1) in enumerate(bands)])
             self._fill_ghosts(dst)
-        if hasattr(self, "max_depth"):
-            self._accumulate()
-        self.steps += 1
+        if self.max_depth is not None:
+            s = self.state
+            self._phase([(k.accumulate_maxima, (b1 - b0, c1 - c0), [
+                s["q"], s["mx"], s["my"], g["zx"], g["zy"], self.params, self.time_arr, self.arrival_depth,
+                self.max_depth, self.max_speed, self.arrival_time, b0, c0]) for b0, b1 in bands])
+
+    # ------------------------------------------------------------------ stepping
+
+    @property
+    def steps(self) -> int:
+        return int(self.step_count.numpy()[0])
+
+    def step(self, t_target: float):
+        """One full Runge-Kutta step, dt CFL-limited and shortened to land exactly on t_target."""
+        self.advance(t_target, max_steps=1)
+
+    def advance(self, t_target: float, max_steps: int = 1 << 30) -> int:
+        """Step until ``t_target`` is reached or ``max_steps`` steps are taken; returns the number
+        of steps taken.
+
+        With ``active_region`` the launches cover only the bounding box of the wet cells grown
+        by a halo wide enough for every step until the box is recomputed: mass crosses at most
+        one face per Runge-Kutta stage, and the reconstruction reads two cells further, so cells
+        outside the box are dry and stay exactly as they are (identical results). On CUDA the
+        steps of one box are captured once as a graph and replayed.
+        """
+        self.target_arr.fill_(float(t_target))
+        start = self.steps
+        refresh = self.region_refresh
+        stages = len(RK_STAGES[self.integrator])
+        while True:
+            done = self.steps - start
+            if done >= max_steps or self.time >= t_target:
+                return done
+            chunk = min(refresh, max_steps - done)
+            region = self.full_region()
+            if self.active_region:
+                region = self.wet_region(halo=chunk * stages + GHOST)
+                if region is None:  # nothing to move: jump to the target
+                    self.time_arr.fill_(float(t_target))
+                    return done
+                region = self._quantised(region)
+            if self.device.is_cuda and self.use_graphs:
+                self._replay(region, chunk)
+            else:
+                for _ in range(chunk):
+                    self._step_launches(region)
+                    if self.time >= t_target:
+                        break
+
+    def _quantised(self, region, q: int = 16):
+        """Round a region outwards to multiples of q cells (fewer distinct CUDA graphs)."""
+        r0, r1, c0, c1 = region
+        return (r0 // q * q, min(self.ny, -(-r1 // q) * q), c0 // q * q, min(self.nx, -(-c1 // q) * q))
+
+    def _replay(self, region, chunk: int):
+        wp = self.wp
+        key = (region, chunk)
+        graph = self._graphs.get(key)
+        if graph is None:
+            with wp.ScopedCapture(device=self.device) as capture:
+                for _ in range(chunk):
+                    self._step_launches(region)
+            graph = self._graphs[key] = capture.graph
+            if len(self._graphs) > 64:
+                self._graphs.pop(next(iter(self._graphs)))
+        wp.capture_launch(graph)
