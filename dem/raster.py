@@ -380,7 +380,17 @@ def read_dem(
     resample to (bilinear). ``fill`` is one of "nearest", "error", "none" (module docstring);
     more than ``max_nodata_fraction`` missing is an error. ``nodata`` is an extra value to
     treat as missing. ``metadata`` records the source, CRSs, the input transform and shape,
-    registration, north_up, nodata counts and mask, and the crop/reprojection/resampling done.
+    registration, north_up, nodata counts and mask, and the crop/reprojection/resampling done:
+
+    * ``source``, ``driver``, ``units`` ("m"), ``registration``, ``crs`` (terrain CRS, WKT or None);
+    * ``input_transform`` (GDAL 6-tuple), ``input_shape`` (rows, cols), ``input_crs``,
+      ``north_up``, ``crs_assigned``, ``input_nodata_value``: the file's grid, for `write_map`;
+    * ``crop``, ``crop_window`` (row_off, col_off, height, width in the file), ``window``
+      (j0, i0, ny, nx in canonical indices of the input);
+    * ``nodata_count``, ``nodata_filled``, ``fill``, ``nodata_mask`` (bool (ny, nx) array on the
+      terrain grid, True where the DEM had no data, or None);
+    * ``reprojected`` / ``resampled``: None or a dict saying from what, to what and how;
+    * ``transform``: GDAL transform of a north-up export of the terrain grid (for snapshots).
     """
     raster = _read_raster(path, "DEM", extra_nodata=nodata)
     path = raster.path
@@ -534,6 +544,7 @@ def read_dem(
             grid = new_grid
 
     metadata["crs"] = _crs_wkt(terrain_crs)
+    metadata["transform"] = grid_transform(grid, north_up=True)  # north-up export of the terrain grid
     metadata["nodata_mask"] = nodata_mask
     return Terrain(
         z=values,

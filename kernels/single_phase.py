@@ -9,8 +9,10 @@ All arrays are padded by ``GHOST`` cells on every side and indexed ``[j, i]`` (r
 
 Discretisation in one sentence per term (derivations in docs/NUMERICS.md):
 
-* The free-surface-like variable ``w = zc + c h`` is reconstructed (``zc`` is the mean of the
-  cell's four face beds), so a state with ``w`` constant gives identical states on both sides of
+* The free-surface-like variable ``w = zc + c h`` is reconstructed (the bed is the bilinear
+  interpolant of the DEM nodes: corner beds are means of four nodes, a face bed is the mean of
+  its two corners and ``zc`` the mean of the four corners, so the two face beds of a direction
+  average to ``zc``), so a state with ``w`` constant gives identical states on both sides of
   every face: no numerical diffusion at rest (Kurganov & Petrova 2007, MODEL §9 finding 6 (ii)).
 * Mass and advective momentum fluxes use each side's own geometry and are single-valued, so mass
   is conserved to round-off.  The mass diffusion acts on jumps of ``w`` (KP 2007).
@@ -39,7 +41,7 @@ import warp as wp
 from .limiters import make_limiter
 
 GHOST = 2
-FACE_COMPONENTS = 8
+FACE_COMPONENTS = 9
 
 
 @dataclass(frozen=True)
@@ -94,9 +96,12 @@ def _build(opt: SinglePhaseOptions):
         k_speed: real  # the largest K, used in the wave-speed bound
         tan_basal: real  # tan(delta_b)
         dry_depth: real  # below this depth a cell is dry: no velocity, no sources
+        desing_depth: real  # velocities are desingularised below this depth (MODEL §9 finding 1)
         desing_depth4: real  # (desingularisation depth)^4
         manning_g_n2: real  # g n_M^2
         navier_k: real
+        curvature_cap: real  # concave curvature bounded at -cap c (0 = none)
+        rest_speed: real  # below this speed a stencil is at rest (round-off of a lake at rest)
 
     Params = wp.struct(Params, module=module)
 
@@ -138,7 +143,7 @@ def _build(opt: SinglePhaseOptions):
         c_m: real, c_0: real, c_p: real,
         dplus_m: real, dminus_0: real, dplus_0: real, dminus_p: real,
         vn_m: real, vn_0: real, vn_p: real,
-        vt_m: real, vt_0: real, vt_p: real,
+        vt_m: real, vt_0: real, vt_p: real, p: Params,
     ):
         """Face states of the centre cell on its minus and plus faces along one direction.
 
@@ -154,6 +159,22 @@ def _build(opt: SinglePhaseOptions):
         slope = limited(w0 - wm, wp_ - w0)
         w_minus = w0 - real(0.5) * slope
         w_plus = w0 + real(0.5) * slope
+        vmax = wp.max(wp.max(wp.abs(vn_m), wp.abs(vn_0)), wp.abs(vn_p))
+        vmax = wp.max(vmax, wp.max(wp.max(wp.abs(vt_m), wp.abs(vt_0)), wp.abs(vt_p)))
+        # a lake at rest (flat w, no velocity) keeps its reconstruction; anything else gets the
+        # positivity correction (the tolerance absorbs the round-off of an exact lake)
+        flat = wp.abs(slope) <= real(1.0e-5) * (w0 + p.desing_depth)
+        if vmax > p.rest_speed or not flat:
+            # KP 2007 positivity correction: keep the mean (the bed offsets of the two faces sum
+            # to zero, corner-based bed) and move the surface to the bed where it dips below it,
+            # so both face depths lie in [0, 2h].  A lake at rest keeps its flat surface and is
+            # exact at the shoreline, where the dry-neighbour clip applies instead.
+            if w_minus < dminus_0:
+                w_minus = dminus_0
+                w_plus = real(2.0) * w0 - dminus_0
+            elif w_plus < dplus_0:
+                w_plus = dplus_0
+                w_minus = real(2.0) * w0 - dplus_0
         h_minus = (w_minus - dminus_0) / c_0
         h_plus = (w_plus - dplus_0) / c_0
         bed_minus = dminus_0
@@ -272,16 +293,17 @@ def _build(opt: SinglePhaseOptions):
     ):
         """Everything about the face between stencil cells 1 (left) and 2 (right) of 0..3.
 
-        Returns (mass flux, normal-momentum flux, tangential-momentum flux, pressure moment S,
-        left inner depth, left effective bed, right inner depth, right effective bed); the
-        depths and beds are the ones each cell's own pressure-gravity term uses.
+        Returns (mass flux, normal-momentum flux, tangential-momentum flux, pressure moment S
+        for the left cell, left inner depth, left effective bed, right inner depth, right
+        effective bed, pressure moment S for the right cell); the depths and beds are the ones
+        each cell's own pressure-gravity term uses.
         """
         hm1, hp1, bm1, bp1, vnm1, vnp1, vtm1, vtp1 = reconstruct(
             h[0], h[1], h[2], c[0], c[1], c[2], dplus[0], dminus[1], dplus[1], dminus[2],
-            vn[0], vn[1], vn[2], vt[0], vt[1], vt[2])
+            vn[0], vn[1], vn[2], vt[0], vt[1], vt[2], p)
         hm2, hp2, bm2, bp2, vnm2, vnp2, vtm2, vtp2 = reconstruct(
             h[1], h[2], h[3], c[1], c[2], c[3], dplus[1], dminus[2], dplus[2], dminus[3],
-            vn[1], vn[2], vn[3], vt[1], vt[2], vt[3])
+            vn[1], vn[2], vn[3], vt[1], vt[2], vt[3], p)
         # hydrostatic clipping against a dry neighbour (Audusse et al. 2004 in KP form): water may
         # cross a face into a dry cell only above that cell's bed; the gravity term then sees the
         # effective bed, so a lake whose shoreline lies between a wet and a dry cell stays at rest
@@ -293,16 +315,38 @@ def _build(opt: SinglePhaseOptions):
         if hR == real(0.0):
             vnm2 = real(0.0)
             vtm2 = real(0.0)
+        both_static = static_left * static_right
         f0, f1, f2, moment = face_flux(hL, vnp1, vtp1, c[1], jac[1], ann[1],
-                                       hR, vnm2, vtm2, c[2], jac[2], ann[2],
-                                       static_left * static_right, p)
-        return f0, f1, f2, moment, hL, bL, hR, bR
+                                       hR, vnm2, vtm2, c[2], jac[2], ann[2], both_static, p)
+        moment_left = moment
+        moment_right = moment
+        if wp.static(static_rule):
+            if both_static == 1:
+                # between two held cells each feels its own hydrostatic pressure only: the mean
+                # of both sides would push a thin rim cell with half its thick neighbour's load
+                # (an O(dx) artefact of the central average) beyond what friction holds
+                moment_left = (c[1] * hL) * (c[1] * hL)
+                moment_right = (c[2] * hR) * (c[2] * hR)
+        return f0, f1, f2, moment_left, hL, bL, hR, bR, moment_right
+
+    @wp.func(module=module)
+    def riemann_speed(q: real, mx: real, my: real, zx: real, zy: real, p: Params) -> real:
+        """|v| + 2 sqrt(K g c h): the largest speed a dry-bed rarefaction from this cell can
+        reach (the Riemann invariant of the local shallow-water system)."""
+        jac = normal_c_inv(zx, zy)
+        h = q / jac
+        vx = desingularised_velocity(h, mx / jac, p)
+        vy = desingularised_velocity(h, my / jac, p)
+        vz = zx * vx + zy * vy
+        c = real(1.0) / jac
+        return wp.sqrt(vx * vx + vy * vy + vz * vz) + real(2.0) * wp.sqrt(p.k_speed * p.gravity * c * h)
 
     # ---------------------------------------------------------------- kernels
     # One stage = face_x, face_y (fluxes, each face once), drain (positivity), update (cells).
     # Face arrays are (FACE_COMPONENTS, rows, columns) holding, in order: the flux of mass, of
-    # normal and of tangential momentum, the pressure moment S, then the left cell's inner
-    # depth and effective bed, and the right cell's.
+    # normal and of tangential momentum, the pressure moment S the left cell feels, the left
+    # cell's inner depth and effective bed, the right cell's, and the moment S the right cell
+    # feels (the two moments differ only between two friction-held cells).
 
     @wp.func(module=module)
     def load_velocity(q: real, m: real, jac: real, p: Params) -> real:
@@ -343,7 +387,7 @@ def _build(opt: SinglePhaseOptions):
             vt[k] = load_velocity(q[row, col], my[row, col], jk, p)
             dm[k] = d_west[row, col]
             dp[k] = d_east[row, col]
-        f0, f1, f2, moment, hl, bl, hr, br = face_from_stencil(
+        f0, f1, f2, moment, hl, bl, hr, br, moment_r = face_from_stencil(
             h, c, jac, ann, dm, dp, vn, vt,
             static_flags[row, i + G - 1], static_flags[row, i + G], p)
         faces[0, j, i] = f0
@@ -354,6 +398,7 @@ def _build(opt: SinglePhaseOptions):
         faces[5, j, i] = bl
         faces[6, j, i] = hr
         faces[7, j, i] = br
+        faces[8, j, i] = moment_r
 
     @wp.kernel(module=module)
     def face_y(
@@ -391,7 +436,7 @@ def _build(opt: SinglePhaseOptions):
             vt[k] = load_velocity(q[row, col], mx[row, col], jk, p)
             dm[k] = d_south[row, col]
             dp[k] = d_north[row, col]
-        f0, f1, f2, moment, hl, bl, hr, br = face_from_stencil(
+        f0, f1, f2, moment, hl, bl, hr, br, moment_r = face_from_stencil(
             h, c, jac, ann, dm, dp, vn, vt,
             static_flags[j + G - 1, col], static_flags[j + G, col], p)
         faces[0, j, i] = f0
@@ -402,6 +447,7 @@ def _build(opt: SinglePhaseOptions):
         faces[5, j, i] = bl
         faces[6, j, i] = hr
         faces[7, j, i] = br
+        faces[8, j, i] = moment_r
 
     @wp.kernel(module=module)
     def drain(
@@ -424,11 +470,11 @@ def _build(opt: SinglePhaseOptions):
         theta[j + G, i + G] = factor
 
     @wp.func(module=module)
-    def drained(flux: real, theta_minus_side: real, theta_plus_side: real) -> real:
-        """A face flux scaled by the draining factor of the cell it takes mass from."""
-        if flux > real(0.0):
-            return flux * theta_minus_side
-        return flux * theta_plus_side
+    def drain_share(mass_flux: real, theta_minus_side: real, theta_plus_side: real) -> real:
+        """Draining factor of a face: that of the cell its mass flux leaves."""
+        if mass_flux > real(0.0):
+            return theta_minus_side
+        return theta_plus_side
 
     @wp.kernel(module=module)
     def update(
@@ -475,13 +521,18 @@ def _build(opt: SinglePhaseOptions):
         te = theta[j, i + 1]
         ts = theta[j - 1, i]
         tn = theta[j + 1, i]
-        # fluxes through the west (ii), east (ii + 1), south (jj), north (jj + 1) faces
-        mass = (drained(fx[0, jj, ii + 1], t0, te) - drained(fx[0, jj, ii], tw, t0)) * p.inv_dx
-        mass += (drained(fy[0, jj + 1, ii], t0, tn) - drained(fy[0, jj, ii], ts, t0)) * p.inv_dy
-        adv_x = (drained(fx[1, jj, ii + 1], t0, te) - drained(fx[1, jj, ii], tw, t0)) * p.inv_dx
-        adv_x += (drained(fy[2, jj + 1, ii], t0, tn) - drained(fy[2, jj, ii], ts, t0)) * p.inv_dy
-        adv_y = (drained(fx[2, jj, ii + 1], t0, te) - drained(fx[2, jj, ii], tw, t0)) * p.inv_dx
-        adv_y += (drained(fy[1, jj + 1, ii], t0, tn) - drained(fy[1, jj, ii], ts, t0)) * p.inv_dy
+        # fluxes through the west (ii), east (ii + 1), south (jj), north (jj + 1) faces, each
+        # scaled by the draining factor of the cell its MASS flux leaves (momentum rides along)
+        th_w = drain_share(fx[0, jj, ii], tw, t0)
+        th_e = drain_share(fx[0, jj, ii + 1], t0, te)
+        th_s = drain_share(fy[0, jj, ii], ts, t0)
+        th_n = drain_share(fy[0, jj + 1, ii], t0, tn)
+        mass = (th_e * fx[0, jj, ii + 1] - th_w * fx[0, jj, ii]) * p.inv_dx
+        mass += (th_n * fy[0, jj + 1, ii] - th_s * fy[0, jj, ii]) * p.inv_dy
+        adv_x = (th_e * fx[1, jj, ii + 1] - th_w * fx[1, jj, ii]) * p.inv_dx
+        adv_x += (th_n * fy[2, jj + 1, ii] - th_s * fy[2, jj, ii]) * p.inv_dy
+        adv_y = (th_e * fx[2, jj, ii + 1] - th_w * fx[2, jj, ii]) * p.inv_dx
+        adv_y += (th_n * fy[1, jj + 1, ii] - th_s * fy[1, jj, ii]) * p.inv_dy
 
         k_cell = p.earth_pressure
         if wp.static(savage_hutter):
@@ -496,9 +547,9 @@ def _build(opt: SinglePhaseOptions):
         # [K g (S_+ - S_-) / (2 c) + g hbar (b_+ - b_-)] / Delta, the cell being the left side
         # of its plus face (components 4, 5) and the right side of its minus face (6, 7)
         half_inv_c = real(0.5) / c0
-        pg_x = k_cell * p.gravity * (fx[3, jj, ii + 1] - fx[3, jj, ii]) * half_inv_c
+        pg_x = k_cell * p.gravity * (fx[3, jj, ii + 1] - fx[8, jj, ii]) * half_inv_c
         pg_x += p.gravity * real(0.5) * (fx[4, jj, ii + 1] + fx[6, jj, ii]) * (fx[5, jj, ii + 1] - fx[7, jj, ii])
-        pg_y = k_cell * p.gravity * (fy[3, jj + 1, ii] - fy[3, jj, ii]) * half_inv_c
+        pg_y = k_cell * p.gravity * (fy[3, jj + 1, ii] - fy[8, jj, ii]) * half_inv_c
         pg_y += p.gravity * real(0.5) * (fy[4, jj + 1, ii] + fy[6, jj, ii]) * (fy[5, jj + 1, ii] - fy[7, jj, ii])
         pg_x = pg_x * p.inv_dx
         pg_y = pg_y * p.inv_dy
@@ -525,6 +576,8 @@ def _build(opt: SinglePhaseOptions):
             if wp.static(use_curvature):
                 kappa = curvature_kappa(vx0, vy0, zxx[j, i], zxy[j, i], zyy[j, i], c0) / p.gravity
                 kappa_eff = wp.min(kappa, c0)
+                if p.curvature_cap > real(0.0):
+                    kappa_eff = wp.max(kappa_eff, -p.curvature_cap * c0)
                 normal_load = c0 - kappa_eff
                 # centrifugal part of J h g (c - kappa)^+ n_i; n = (-zx, -zy, 1) c
                 cf = p.gravity * jac0 * h0 * kappa_eff * c0
@@ -573,10 +626,40 @@ def _build(opt: SinglePhaseOptions):
             if -q_new > real(0.01) * p.dry_depth * jac0:
                 wp.atomic_add(negative_count, slot, 1)
             q_new = real(0.0)
+        if q_new >= p.dry_depth * jac0:
+            # max principle for the Riemann invariant |v| + 2 sqrt(K g c h): no cell exceeds the
+            # largest value of its stencil plus what gravity can add in dt, so a film drained by its
+            # neighbours cannot run away (smooth flows and fronts never reach the bound)
+            # (ghost cells are left out: their extrapolated geometry would feed the bound back)
+            bound = riemann_speed(q_in[j, i], mx_in[j, i], my_in[j, i], zx0, zy0, p)
+            if ii > 0:
+                bound = wp.max(bound, riemann_speed(q_in[j, i - 1], mx_in[j, i - 1], my_in[j, i - 1], zx[j, i - 1], zy[j, i - 1], p))
+            if i + 1 < q_in.shape[1] - G:
+                bound = wp.max(bound, riemann_speed(q_in[j, i + 1], mx_in[j, i + 1], my_in[j, i + 1], zx[j, i + 1], zy[j, i + 1], p))
+            if jj > 0:
+                bound = wp.max(bound, riemann_speed(q_in[j - 1, i], mx_in[j - 1, i], my_in[j - 1, i], zx[j - 1, i], zy[j - 1, i], p))
+            if j + 1 < q_in.shape[0] - G:
+                bound = wp.max(bound, riemann_speed(q_in[j + 1, i], mx_in[j + 1, i], my_in[j + 1, i], zx[j + 1, i], zy[j + 1, i], p))
+            # the cell's own invariant |v| + 2 sqrt(K g c h) may not exceed the stencil's largest
+            # gravity's along-bed pull is g sin(theta) = g |grad z| / J; pressure and the normal
+            # (curvature) force are inside the invariant or do no work
+            bound = bound + dt * p.gravity * wp.sqrt(zx0 * zx0 + zy0 * zy0) * c0
+            bound = wp.max(real(0.0), bound - real(2.0) * wp.sqrt(p.k_speed * p.gravity * c0 * q_new / jac0))
+            vzn = zx0 * mx_new + zy0 * my_new
+            speed_new = wp.sqrt(mx_new * mx_new + my_new * my_new + vzn * vzn) / q_new
+            if speed_new > bound:
+                mx_new = mx_new * (bound / speed_new)
+                my_new = my_new * (bound / speed_new)
         if q_new < p.dry_depth * jac0:
             mx_new = real(0.0)
             my_new = real(0.0)
             held = 1
+        elif q_new < p.desing_depth * jac0:
+            # thin layer: store the desingularised momentum, m = q v(q, m) (MODEL §5.4), so a
+            # film cannot hoard momentum that its fluxes never see
+            h_thin = q_new / jac0
+            mx_new = q_new * desingularised_velocity(h_thin, mx_new / jac0, p)
+            my_new = q_new * desingularised_velocity(h_thin, my_new / jac0, p)
         is_static = int(0)
         if held == 1 and mx_new == real(0.0) and my_new == real(0.0):
             is_static = 1
@@ -650,7 +733,8 @@ def _build(opt: SinglePhaseOptions):
         static_flags: wp.array2d(dtype=wp.int32), zx: wp.array2d(dtype=real), zy: wp.array2d(dtype=real),
         nx: int, wall_west: int, wall_east: int,
     ):
-        """West/east ghost columns: zero-gradient in (h, v) ("open") or mirrored walls."""
+        """West/east ghost columns: "open" = zero-gradient in (h, v) with the normal velocity
+        clipped to point out of the domain (outflow only), or mirrored walls."""
         j, k = wp.tid()  # k in [0, 2G): first G are west, next G east
         side = k / G
         layer = k - side * G  # 0 = next to the interior
@@ -670,7 +754,14 @@ def _build(opt: SinglePhaseOptions):
                 isrc = G + nx - 1 - layer
         ratio = normal_c(zx[j, isrc], zy[j, isrc]) / normal_c(zx[j, ig], zy[j, ig])
         q[j, ig] = q[j, isrc] * ratio
-        mx[j, ig] = sign * mx[j, isrc] * ratio
+        mx_ghost = sign * mx[j, isrc] * ratio
+        if wall == 0:
+            # open = outflow: zero gradient, but the ghost never pushes mass into the domain
+            if side == 0:
+                mx_ghost = wp.min(mx_ghost, real(0.0))
+            else:
+                mx_ghost = wp.max(mx_ghost, real(0.0))
+        mx[j, ig] = mx_ghost
         my[j, ig] = my[j, isrc] * ratio
         static_flags[j, ig] = static_flags[j, isrc]
 
@@ -701,7 +792,13 @@ def _build(opt: SinglePhaseOptions):
         ratio = normal_c(zx[jsrc, i], zy[jsrc, i]) / normal_c(zx[jg, i], zy[jg, i])
         q[jg, i] = q[jsrc, i] * ratio
         mx[jg, i] = mx[jsrc, i] * ratio
-        my[jg, i] = sign * my[jsrc, i] * ratio
+        my_ghost = sign * my[jsrc, i] * ratio
+        if wall == 0:
+            if side == 0:
+                my_ghost = wp.min(my_ghost, real(0.0))
+            else:
+                my_ghost = wp.max(my_ghost, real(0.0))
+        my[jg, i] = my_ghost
         static_flags[jg, i] = static_flags[jsrc, i]
 
     return _Kernels(real=real, Params=Params, face_x=face_x, face_y=face_y, drain=drain, update=update,

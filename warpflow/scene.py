@@ -551,6 +551,12 @@ class PhysicsConfig(_Section):
     pore_pressure: bool = _param(False, "evolve the extra pore-fluid pressure e^f (MODEL §4.4)")
     hypoplasticity: bool = _param(False, "evolve the hypoplastic intergranular stress Z (MODEL §4.5)")
     curvature: bool = _param(True, "include the centrifugal curvature term κ (MODEL A5)")
+    curvature_cap: float = _param(
+        2.0,
+        "bound on the concave curvature term: κ/g >= -cap · c (0 = none); guards noisy DEMs (MODEL §9 finding 16)",
+        symbol="κ_max",
+        range=_non_negative(),
+    )
     gravity: float = _param(
         9.81, "gravitational acceleration; 1.0 for a scene in scaled units", unit="m/s^2",
         symbol="g", range=_positive(),

@@ -33,6 +33,8 @@ FIELD_UNITS = {
     "momentum_y": "m^2/s (h v_y)",
     "free_surface": "m (z_b + h / c, vertical)",
     "vertical_depth": "m (h / c)",
+    "solid_fraction": "1 (nu_s; mixture velocity fields are mass-weighted)",
+    "pore_pressure": "1 (extra pore pressure e, units of rho_f g H)",
 }
 
 
@@ -104,9 +106,11 @@ def make_solver(scene: Scene, terrain: dem.Terrain, device: str, precision: str)
 
     ph, nm = scene.physics, scene.numerics
     model = str(ph.model)
+    if model in (Model.TWO_PHASE, Model.FULL):
+        return make_two_phase_solver(scene, terrain, device, precision)
     if model not in (Model.GRANULAR, Model.FLUID):
         raise SceneError(
-            f"physics.model = {model!r} is not available yet in this version; allowed now: granular, fluid"
+            f"physics.model = {model!r} is not available in this version; allowed: granular, fluid, two_phase, full"
         )
     options = SinglePhaseOptions(
         precision=precision, model=model, limiter=str(nm.limiter), theta=float(nm.theta),
@@ -120,11 +124,53 @@ def make_solver(scene: Scene, terrain: dem.Terrain, device: str, precision: str)
         internal_friction_deg=ph.internal_friction_angle, earth_pressure=1.0,
         dry_depth=nm.dry_tolerance, desingularisation_depth=nm.desingularisation_depth,
         manning_n=ph.manning_n, navier_k=ph.navier_coefficient, cfl=nm.cfl, max_dt=nm.max_dt,
+        curvature_cap=ph.curvature_cap,
     )
     walls = Boundaries(*(str(getattr(nm, f"boundary_{s}")) == "wall" for s in ("west", "east", "south", "north")))
     g = terrain.grid
     return SinglePhaseSolver(terrain.z, g.dx, g.dy, options, parameters, walls, str(nm.integrator), device,
                              threads=cpu_threads(nm.cpu_threads), active_region=nm.active_region)
+
+
+def make_two_phase_solver(scene: Scene, terrain: dem.Terrain, device: str, precision: str):
+    """The two-phase specialisation (MODEL §4): ``model = "two_phase"`` has no pore pressure and no
+    hypoplasticity unless ``physics.pore_pressure`` / ``physics.hypoplasticity`` switch them on
+    (the intermediate levels); ``model = "full"`` has both."""
+    from .kernels.two_phase import TwoPhaseOptions
+    from .solver import Boundaries
+    from .two_phase_solver import TwoPhaseParameters, TwoPhaseSolver
+
+    ph, nm = scene.physics, scene.numerics
+    full = ph.model is Model.FULL
+    options = TwoPhaseOptions(
+        precision=precision, limiter=str(nm.limiter), theta=float(nm.theta), flux=str(nm.flux),
+        curvature=bool(ph.curvature), pressure_form=str(ph.pressure_form),
+        pore_pressure=full or bool(ph.pore_pressure), hypoplasticity=full or bool(ph.hypoplasticity),
+        static_face_rule=bool(nm.static_face_rule),
+        buoyancy_reduced_centrifugal=bool(ph.buoyancy_reduced_centrifugal),
+        pore_pressure_in_wave_speed=bool(ph.pore_pressure_in_wave_speed),
+        clamp_pore_pressure=bool(ph.clamp_pore_pressure), tension_cap=bool(ph.tension_cap),
+        z_normal_flux_correction=bool(ph.z_normal_flux_correction),
+    )
+    parameters = TwoPhaseParameters(
+        gravity=ph.gravity, length_scale=ph.length_scale, basal_friction_deg=ph.basal_friction_angle,
+        internal_friction_deg=ph.internal_friction_angle, density_ratio=ph.density_ratio,
+        drag_coefficient=ph.drag_coefficient, viscous_number=ph.viscous_number,
+        navier_number=ph.navier_number, navier_scaling=str(ph.navier_scaling), euler=ph.euler,
+        euler_basal=ph.euler_basal, hypoplastic_number=ph.hypoplastic_number, permeability=ph.permeability,
+        compressibility=ph.compressibility, critical_solid_fraction=ph.critical_solid_fraction,
+        max_solid_fraction=ph.max_solid_fraction, grain_scale=ph.grain_scale,
+        dilatancy_k1=ph.dilatancy_k1, dilatancy_k2=ph.dilatancy_k2,
+        fluid_viscosity_diffusion=ph.fluid_viscosity_diffusion, stiffness=ph.stiffness, f_s0=ph.f_s0,
+        f_D0=ph.f_D0, exponent_e0=ph.exponent_e0, exponent_pe0=ph.exponent_pe0, exponent_pn=ph.exponent_pn,
+        sigma0=ph.sigma0, tension_theta=ph.tension_theta, z_ramp_solid_fraction=ph.z_ramp_solid_fraction,
+        curvature_cap=ph.curvature_cap, dry_depth=nm.dry_tolerance,
+        desingularisation_depth=nm.desingularisation_depth, cfl=nm.cfl, max_dt=nm.max_dt,
+    )
+    walls = Boundaries(*(str(getattr(nm, f"boundary_{s}")) == "wall" for s in ("west", "east", "south", "north")))
+    g = terrain.grid
+    return TwoPhaseSolver(terrain.z, g.dx, g.dy, options, parameters, walls, str(nm.integrator), device,
+                          threads=cpu_threads(nm.cpu_threads), active_region=nm.active_region)
 
 
 def cpu_threads(requested: int) -> int:
@@ -167,7 +213,12 @@ class Simulation:
         depth = build_release(scene, self.terrain) if release_depth is None else np.asarray(release_depth, float)
         self.solver = make_solver(scene, self.terrain, device, self.precision)
         r = scene.release
-        self.solver.set_state(depth, np.where(depth > 0, r.velocity_x, 0.0), np.where(depth > 0, r.velocity_y, 0.0))
+        velocity = (np.where(depth > 0, r.velocity_x, 0.0), np.where(depth > 0, r.velocity_y, 0.0))
+        if scene.physics.model in (Model.TWO_PHASE, Model.FULL):
+            self.solver.set_state(depth, *velocity, solid_fraction=r.solid_fraction,
+                                  pore_pressure=r.pore_pressure, stress=r.stress)
+        else:
+            self.solver.set_state(depth, *velocity)
         self.released_volume = self.solver.volume()
         self.callbacks: list[Callback] = []
         self.step = 0
@@ -243,6 +294,13 @@ class Simulation:
             return s.depth() / self._metrics.c
         if name == "free_surface":
             return self.terrain.z + s.depth() / self._metrics.c
+        if name == "solid_fraction":  # the single-phase models: granular is all solid, fluid none
+            if hasattr(s, "solid_fraction"):
+                return s.solid_fraction()
+            dry = s.depth() <= 0
+            return np.where(dry, 0.0, 1.0 if self.scene.physics.model is Model.GRANULAR else 0.0)
+        if name == "pore_pressure":
+            return s.pore_pressure() if hasattr(s, "pore_pressure") else np.zeros(self.grid.shape)
         raise KeyError(f"unknown field {name!r}; available: {', '.join(FIELD_UNITS)}")
 
     def fields(self, names) -> dict[str, np.ndarray]:

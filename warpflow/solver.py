@@ -47,29 +47,72 @@ class SinglePhaseParameters:
     navier_k: float = 0.0
     cfl: float = 0.1
     max_dt: float = 0.0
+    curvature_cap: float = 2.0
 
 
-def bed_geometry(z: np.ndarray, dx: float, dy: float) -> dict[str, np.ndarray]:
+def pad_bed_for(z: np.ndarray, width: int, boundaries: "Boundaries") -> np.ndarray:
+    """The bed padded by ``width`` ghost layers: linearly extrapolated at open sides, mirrored
+    (even reflection about the wall face) at walls, so a wall ghost is the interior's image
+    and a lake at rest against a wall on a slope stays at rest."""
+    zp = pad_bed(z, width)
+    w = width
+    ny, nx = z.shape
+    if boundaries.west:
+        zp[:, :w] = zp[:, 2 * w - 1:w - 1:-1]
+    if boundaries.east:
+        zp[:, w + nx:] = zp[:, w + nx - 1:nx - 1:-1]
+    if boundaries.south:
+        zp[:w, :] = zp[2 * w - 1:w - 1:-1, :]
+    if boundaries.north:
+        zp[w + ny:, :] = zp[w + ny - 1:ny - 1:-1, :]
+    return zp
+
+
+def bed_geometry(z: np.ndarray, dx: float, dy: float, boundaries: "Boundaries | None" = None) -> dict[str, np.ndarray]:
     """Padded terrain arrays the kernels read (float64, shape (ny + 4, nx + 4)).
 
-    ``zx, zy, zxx, zxy, zyy`` are the metrics of MODEL §3.4 on the linearly extrapolated bed;
-    ``d_west ... d_north`` are the face beds (mean of the two adjacent nodes: the continuous
-    piecewise-linear interpolant of the DEM) minus the cell bed ``zc``, the mean of the cell's
-    four face beds. Offsets rather than elevations keep float32 exact for thin layers on
-    kilometre-high terrain. ``zc`` itself is returned for building lakes at rest.
+    ``zx, zy, zxx, zxy, zyy`` are the metrics of MODEL §3.4 on the linearly extrapolated bed
+    (mirrored into wall ghosts).
+    The bed inside a cell is the bilinear interpolant of the DEM nodes (Kurganov & Petrova
+    2007): a corner bed is the mean of its four nodes, a face bed the mean of the face's two
+    corners, and the cell bed ``zc`` the mean of its four corners, so that the two face beds of
+    either direction average to ``zc`` (the positivity correction needs this). The arrays
+    ``d_west ... d_north`` are face bed minus ``zc``: offsets rather than elevations keep
+    float32 exact for thin layers on kilometre-high terrain. ``zc`` itself is returned for
+    building lakes at rest.
     """
-    zp = pad_bed(np.asarray(z, dtype=np.float64), GHOST + 1)
-    core = zp[1:-1, 1:-1]
-    east = 0.5 * (core + zp[1:-1, 2:])
-    west = 0.5 * (core + zp[1:-1, :-2])
-    north = 0.5 * (core + zp[2:, 1:-1])
-    south = 0.5 * (core + zp[:-2, 1:-1])
-    zc = 0.25 * (east + west + north + south)
-    m = terrain_metrics(core, dx, dy)
+    zp = pad_bed_for(np.asarray(z, dtype=np.float64), GHOST + 1, boundaries or Boundaries())
+    corner = 0.25 * (zp[:-1, :-1] + zp[1:, :-1] + zp[:-1, 1:] + zp[1:, 1:])  # corner (j-1/2, i-1/2)
+    sw, se = corner[:-1, :-1], corner[:-1, 1:]
+    nw, ne = corner[1:, :-1], corner[1:, 1:]
+    east = 0.5 * (se + ne)
+    west = 0.5 * (sw + nw)
+    north = 0.5 * (nw + ne)
+    south = 0.5 * (sw + se)
+    zc = 0.25 * (sw + se + nw + ne)
+    # metrics of the true (extrapolated) terrain inside; wall ghosts get the mirror image, so a
+    # ghost's metric equals its mirror cell's and the wall cells keep the terrain's slope
+    m = terrain_metrics(pad_bed(np.asarray(z, dtype=np.float64), GHOST), dx, dy)
+    metric = {"zx": m.zx.copy(), "zy": m.zy.copy(), "zxx": m.zxx.copy(), "zxy": m.zxy.copy(),
+              "zyy": m.zyy.copy()}
+    b = boundaries or Boundaries()
+    G, ny, nx = GHOST, z.shape[0], z.shape[1]
+    for name, a in metric.items():
+        x_odd = -1.0 if name in ("zx", "zxy") else 1.0  # odd in x under a mirror x -> -x
+        y_odd = -1.0 if name in ("zy", "zxy") else 1.0
+        if b.west:
+            a[:, :G] = x_odd * a[:, 2 * G - 1:G - 1:-1]
+        if b.east:
+            a[:, G + nx:] = x_odd * a[:, G + nx - 1:nx - 1:-1]
+        if b.south:
+            a[:G, :] = y_odd * a[2 * G - 1:G - 1:-1, :]
+        if b.north:
+            a[G + ny:, :] = y_odd * a[G + ny - 1:ny - 1:-1, :]
+    jacobian = np.sqrt(1.0 + metric["zx"] ** 2 + metric["zy"] ** 2)
     return {
-        "zx": m.zx, "zy": m.zy, "zxx": m.zxx, "zxy": m.zxy, "zyy": m.zyy,
+        **metric,
         "d_west": west - zc, "d_east": east - zc, "d_south": south - zc, "d_north": north - zc,
-        "zc": zc, "c": m.c, "jacobian": m.jacobian,
+        "zc": zc, "c": 1.0 / jacobian, "jacobian": jacobian,
     }
 
 
@@ -103,7 +146,7 @@ class SinglePhaseSolver:
         self.ny, self.nx = z.shape
         self.dx, self.dy = float(dx), float(dy)
 
-        geometry = bed_geometry(z, self.dx, self.dy)
+        geometry = bed_geometry(z, self.dx, self.dy, boundaries)
         self.zc = geometry["zc"][GHOST:-GHOST, GHOST:-GHOST]
         self.c = geometry["c"][GHOST:-GHOST, GHOST:-GHOST]
         self.jacobian = geometry["jacobian"][GHOST:-GHOST, GHOST:-GHOST]
@@ -156,9 +199,13 @@ class SinglePhaseSolver:
         p.k_speed = r(max(k_act, k_pass) if options.earth_pressure == "savage_hutter" else k_hydro)
         p.tan_basal = r(math.tan(math.radians(parameters.basal_friction_deg)))
         p.dry_depth = r(parameters.dry_depth)
+        p.desing_depth = r(parameters.desingularisation_depth)
         p.desing_depth4 = r(parameters.desingularisation_depth ** 4)
         p.manning_g_n2 = r(parameters.gravity * parameters.manning_n ** 2)
         p.navier_k = r(parameters.navier_k)
+        p.curvature_cap = r(parameters.curvature_cap)
+        # speeds below 1e-3 sqrt(g eps) count as rest (round-off of an exact lake at rest)
+        p.rest_speed = r(1e-3 * math.sqrt(parameters.gravity * parameters.desingularisation_depth))
         self.params = p
 
     # ------------------------------------------------------------------ state in / out
