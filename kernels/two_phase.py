@@ -337,7 +337,9 @@ def _build(opt: TwoPhaseOptions):
         -(J h^2 c/2) G_i(nu_s) gives -1, and the extra buoyancy -nu_f (r-1)/rho (MODEL §4.3).
         Both sum to -(r-1) nu_a / rho: the gradient of the mixture density (MODEL_NOTES)."""
         solid = solid_pressure_nu_term(p) + extra_buoyancy(nu_f, rho, p)
-        fluid = real(1.0) - real(1.0) - nu_f * (p.r - real(1.0)) / rho
+        own_pressure = real(1.0)  # p^f = nu_f c h^2/2 and d nu_f = -d nu_s
+        reaction = real(-1.0)  # the solid's buoyancy acting back on the fluid
+        fluid = own_pressure + reaction - nu_f * (p.r - real(1.0)) / rho
         return solid, fluid
 
     @wp.func(module=module)

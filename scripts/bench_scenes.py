@@ -83,13 +83,18 @@ def run_case(name, terrain, depth, end_time, friction, device, precision, cfl=0.
     setup = time.perf_counter() - t0
     stats = sim.run()
     h = sim.field("depth")
-    return {
+    return _report({
         "scene": name, "device": device, "precision": precision, "cells": terrain.grid.nx * terrain.grid.ny,
         "steps": stats.steps, "wall_s": stats.wall_time, "setup_s": setup,
         "cell_updates_per_s": stats.cell_updates_per_second,
         "mass_change": sim.volume() / sim.released_volume - 1, "max_depth": float(h.max()),
         "released_m3": sim.released_volume,
-    }
+    })
+
+
+def _report(row: dict) -> dict:
+    print(json.dumps(row), flush=True)
+    return row
 
 
 def main(argv=None):
@@ -120,10 +125,10 @@ def main(argv=None):
             sc = sc.replace(**{"numerics.precision": args.precision, "output.snapshots": False})
             sim = Simulation(sc, device=args.device)
             st = sim.run()
-            results.append({"scene": "chute", "device": args.device, "precision": args.precision,
+            results.append(_report({"scene": "chute", "device": args.device, "precision": args.precision,
                             "cells": st.cells, "steps": st.steps, "wall_s": st.wall_time,
                             "cell_updates_per_s": st.cell_updates_per_second,
-                            "mass_change": sim.volume() / sim.released_volume - 1})
+                            "mass_change": sim.volume() / sim.released_volume - 1}))
             continue
         if name == "frank":
             folder = data / "frankslide"
@@ -162,8 +167,6 @@ def main(argv=None):
                 depth = dem.paraboloid_cap(g10, xc, yc, 426.0, 426.0, 1.0)
                 depth *= 2.4e7 / ((depth * m.jacobian).sum() * 100.0)
                 results.append(run_case("hsiaolin", terrain, depth, 182.0 * scale, 16.0, args.device, args.precision))
-    for r in results:
-        print(json.dumps(r))
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=2))
     return results

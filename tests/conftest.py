@@ -43,16 +43,15 @@ OPTION_SETS = frozenset({
 PRECISIONS = ("float64", "float32")
 
 WALLS_ALL = Boundaries(west=True, east=True, south=True, north=True)
-WALLS_STRIP = Boundaries(west=False, east=False, south=True, north=True)  # 1-D strip along X, open ends
 
-# Numerics of every analytic comparison (the brief of the verification): depth scale 1 m.
+# Numerics of the analytic comparisons: CFL 0.2, dry and desingularisation depths 1e-6 and 1e-5
+# of the 1 m depth scale.
 ANALYTIC_NUMERICS = dict(cfl=0.2, dry_depth=1e-6, desingularisation_depth=1e-5)
 
 KNOWN_BUGS = {
-    "BUG-1": "BUG-1 walls on a sloping bed: the wall ghosts mirror the bed, so the wall cells see "
-             "half the slope and a varying c; the conservative pressure's (h^2/2) grad c source is "
-             "then not balanced there (0.36 m/s after 1000 steps on a 5 deg plane), and in float32 "
-             "the potential form drifts to 1e-4 m/s",
+    "BUG-6": "BUG-6 a float32 lake at rest on a sloping bed is unstable: on a 5 deg plane its "
+             "round-off velocities grow from 2e-7 m/s (10 steps) to 1e-4 (1000) and 0.4 m/s "
+             "(3000 steps); float64 stays at 2e-15 (docs/VERIFICATION.md)",
 }
 
 

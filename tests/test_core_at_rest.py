@@ -34,7 +34,7 @@ def assert_at_rest(name, solver, h0, bound_v, bound_h, **extra):
     record(name, max_speed=v, max_depth_change=dh, steps=solver.steps, time=solver.time, **extra)
     assert np.all(np.isfinite(solver.depth())), f"{name}: non-finite depth"
     assert v <= bound_v and dh <= bound_h, (
-        f"{name}: after {STEPS} steps max|v| = {v:.3e} m/s (bound {bound_v:.0e}), "
+        f"{name}: after {solver.steps} steps max|v| = {v:.3e} m/s (bound {bound_v:.0e}), "
         f"max|h - h0| = {dh:.3e} m (bound {bound_h:.0e})")
 
 
@@ -55,20 +55,21 @@ def test_lake_in_parabolic_bowl_stays_at_rest(precision):
 
 
 @pytest.mark.parametrize("pressure_form, precision", [
-    pytest.param("conservative", "float64", marks=known_bug("BUG-1")),
-    pytest.param("conservative", "float32", marks=known_bug("BUG-1")),
+    ("conservative", "float64"),
+    pytest.param("conservative", "float32", marks=known_bug("BUG-6")),
     ("potential", "float64"),
-    pytest.param("potential", "float32", marks=known_bug("BUG-1")),
+    pytest.param("potential", "float32", marks=known_bug("BUG-6")),
 ])
 def test_lake_on_inclined_plane_stays_at_rest(pressure_form, precision):
     """On a plane c is constant, so both pressure forms are exact for zc + c h = level. The lake
-    fills the lower half of a 5-degree strip and is held by the east wall."""
+    fills the lower half of a 5-degree strip and is held by the east wall (whose ghosts mirror the
+    bed). 3 * STEPS steps: a float32 instability needs more than 1000 to show (BUG-6)."""
     terrain = dem.inclined_plane(40, 5, 1.0, slope_deg=5.0)
     solver = make_solver(terrain.z, 1.0, pressure_form=pressure_form, precision=precision,
                          boundaries=WALLS_ALL, **NUMERICS)
     solver.set_state(solver.lake_at_rest(float(terrain.z[0, 20])))
     h0, volume0 = solver.depth(), solver.volume()
-    run_steps(solver, STEPS)
+    run_steps(solver, 3 * STEPS)
     assert_at_rest(f"lake_on_plane[{pressure_form},{precision}]", solver, h0, ROUND_OFF[precision],
                    ROUND_OFF[precision], relative_volume_change=solver.volume() / volume0 - 1.0)
 
@@ -127,20 +128,19 @@ def test_pile_on_rough_dem_held_by_friction(precision):
 
 FRANK_CROP = (slice(60, 120), slice(40, 100))  # rows (south-up) and columns of a 60 x 60 window
 FRANK_FRICTION_DEG = 35.0
-FRANK_MARGIN_DEG = 10.0  # centred-difference vs face slopes of a 20 m DEM, and the layer's 0.5 m edge
 
 
 @pytest.mark.shared_data
 @pytest.mark.parametrize("precision", PRECISIONS)
 def test_thin_layer_on_frank_slide_dem_held_by_friction(shared_data, precision):
     """A 0.5 m layer on the cells of a 60 x 60 crop of the Frank Slide DEM (20 m cells) whose
-    slope is below 25 deg (friction angle 35 deg less a 10 deg margin) stays exactly at rest."""
+    slope is below the 35 deg friction angle stays exactly at rest; steeper cells stay dry."""
     z, cell, _, _ = read_esri_ascii(shared_data / "frankslide" / "Frankslide_topography.asc")
     z = z[FRANK_CROP]
     assert z.shape == (60, 60) and np.all(np.isfinite(z))
     slope = slopes_deg(z, cell)
-    h = np.where(slope < FRANK_FRICTION_DEG - FRANK_MARGIN_DEG, 0.5, 0.0)
-    assert 0.3 < (h > 0).mean() < 0.9, "the crop must mix held and steep (dry) cells"
+    h = np.where(slope < FRANK_FRICTION_DEG, 0.5, 0.0)
+    assert 0.5 < (h > 0).mean() < 0.95, "the crop must mix held and steep (dry) cells"
     solver = make_solver(z, cell, model="granular", precision=precision,
                          basal_friction_deg=FRANK_FRICTION_DEG, **NUMERICS)
     solver.set_state(h)

@@ -1,12 +1,10 @@
-"""Mass conservation and positivity of a collapsing pile over rough terrain in a closed basin.
+"""Mass conservation and positivity of a collapsing pile over rough terrain in a closed box.
 
-The mass fluxes are single-valued at every face and the draining factor keeps depths >= 0, so
-the total volume sum(J h) dx dy may change only by round-off, and the solver's count of real
-positivity failures (a clip of more than 1% of the dry tolerance) must stay 0.
-
-The basin: a rugged DEM whose outer two rings of nodes are made level across the walls. A wall
-then mirrors bed and depth exactly; on a bed that slopes across a wall the ghost cells mirror
-the depth but not the bed, which leaks mass (BUG-1, tests/test_core_at_rest.py).
+The mass fluxes are single-valued at every face, walls mirror bed and state (zero mass flux),
+and the draining factor keeps depths >= 0, so the total volume sum(J h) dx dy may change only
+by round-off, and the solver's count of real positivity failures (a clip of more than 1% of the
+dry tolerance) must stay 0. The pile reaches the walls, whose beds slope (15 deg base slope plus
+3 m of roughness), so the wall treatment is part of what is measured.
 """
 
 from __future__ import annotations
@@ -25,25 +23,21 @@ RELATIVE_VOLUME_BOUND = {"float64": 1e-12, "float32": 1e-5}
 NUMERICS = dict(cfl=0.2, dry_depth=5e-6, desingularisation_depth=5e-5)  # 1e-6 and 1e-5 of the 5 m pile
 
 
-def level_across_walls(z: np.ndarray, rings: int = 2) -> np.ndarray:
-    """Copy the first interior ring outwards so that the bed is level across every wall."""
-    z = np.array(z, dtype=np.float64)
-    z[:, :rings] = z[:, rings:rings + 1]
-    z[:, -rings:] = z[:, -rings - 1:-rings]
-    z[:rings, :] = z[rings:rings + 1, :]
-    z[-rings:, :] = z[-rings - 1:-rings, :]
-    return z
-
-
-def rough_basin():
+def rough_box():
+    """A 96 m x 96 m rugged DEM and a 5 m paraboloid (radius 16 m) near its upper (west) side."""
     terrain = dem.rugged(48, 48, 2.0, amplitude=3.0, base_slope_deg=15.0, seed=3)
-    return level_across_walls(terrain.z), dem.paraboloid_cap(terrain.grid, 30.0, 47.0, 16.0, 16.0, 5.0)
+    return terrain.z, dem.paraboloid_cap(terrain.grid, 30.0, 47.0, 16.0, 16.0, 5.0)
+
+
+def mass_on_walls(solver) -> float:
+    q = solver.interior("q")
+    return float(q[0].sum() + q[-1].sum() + q[:, 0].sum() + q[:, -1].sum()) * solver.dx * solver.dy
 
 
 @pytest.mark.parametrize("precision", PRECISIONS)
 @pytest.mark.parametrize("model", ["granular", "fluid"])
 def test_volume_conserved_and_depth_nonnegative(model, precision):
-    z, h = rough_basin()
+    z, h = rough_box()
     solver = make_solver(z, 2.0, model=model, precision=precision, basal_friction_deg=15.0, **NUMERICS)
     solver.set_state(h)
     volume0 = solver.volume()
@@ -54,10 +48,12 @@ def test_volume_conserved_and_depth_nonnegative(model, precision):
             worst_volume = max(worst_volume, abs(solver.volume() / volume0 - 1.0))
             min_depth = min(min_depth, float(solver.interior("q").min()))
     failures, clipped = solver.negative_depth_events()
+    on_walls = mass_on_walls(solver)
     record(f"conservation[{model},{precision}]", worst_relative_volume_change=worst_volume,
            min_depth=min_depth, positivity_failures=failures, clipped_volume=clipped * solver.dx * solver.dy,
-           simulated_time=solver.time, steps=solver.steps)
+           volume_in_wall_cells=on_walls, simulated_time=solver.time, steps=solver.steps)
     assert np.all(np.isfinite(solver.interior("q"))), "non-finite depth"
+    assert on_walls > 0.01 * volume0, f"only {on_walls:.3g} m^3 reached the wall cells: the walls are not tested"
     assert worst_volume < RELATIVE_VOLUME_BOUND[precision], (
         f"relative volume change {worst_volume:.3e} over {STEPS} steps (bound {RELATIVE_VOLUME_BOUND[precision]:.0e})")
     assert min_depth >= 0.0, f"negative depth {min_depth:.3e}"
@@ -74,7 +70,7 @@ def energy_speed_bound(z: np.ndarray, h: np.ndarray, g: float = 9.81) -> float:
 def test_collapse_on_rough_terrain_keeps_physical_speeds(model):
     """The collapse above, float64: the fastest cell stays below the energy bound (about 39 m/s)
     and the 300 steps cover at least 1 s of flow (CFL steps of at least 0.2 dx / 40 m/s)."""
-    z, h = rough_basin()
+    z, h = rough_box()
     solver = make_solver(z, 2.0, model=model, basal_friction_deg=15.0, **NUMERICS)
     solver.set_state(h)
     bound, fastest = energy_speed_bound(z, h), 0.0

@@ -292,8 +292,7 @@ def test_pore_pressure_stays_within_the_liquefaction_bounds():
     x = np.arange(nx) * dx
     z = np.repeat((-x * math.tan(math.radians(30.0)))[None], 4, 0)
     alpha, eub = 0.4, 0.1
-    s = solver("pore", z, dx, STRIP, density_ratio=alpha, euler_basal=eub, euler=eub / 100,
-               basal_friction_deg=25.0, curvature=None) if False else         solver("pore", z, dx, STRIP, density_ratio=alpha, euler_basal=eub, euler=eub / 100, basal_friction_deg=25.0)
+    s = solver("pore", z, dx, STRIP, density_ratio=alpha, euler_basal=eub, euler=eub / 100, basal_friction_deg=25.0)
     h = np.where((x > 3) & (x < 8), 1.0, 0.0)
     s.set_state(np.repeat(h[None], 4, 0), 0.0, 0.0, solid_fraction=0.55, pore_pressure=0.001)
     while s.time < 4.0:

@@ -183,6 +183,11 @@ class SinglePhaseSolver:
         self.use_graphs = True
         self._graphs = {}
         self._bounds = wp.zeros(4, dtype=wp.int32, device=self.device)
+        if self.device.is_cuda:  # graph capture needs every module loaded beforehand
+            from .kernels import clock
+
+            wp.load_module(clock, device=self.device)
+            wp.load_module(self.kernels.update.module, device=self.device)
 
         k_act, k_pass = earth_pressure_coefficients(parameters.internal_friction_deg,
                                                     parameters.basal_friction_deg) \
