@@ -107,11 +107,12 @@ def terrain_metrics(z: np.ndarray, dx: float, dy: float) -> TerrainMetrics:
 
     zx = (east - west) / (2.0 * dx)
     zy = (north - south) / (2.0 * dy)
-    zxx = (east - 2.0 * centre + west) / dx**2
-    zyy = (north - 2.0 * centre + south) / dy**2
-    zxy = (zp[2:, 2:] - zp[:-2, 2:] - zp[2:, :-2] + zp[:-2, :-2]) / (4.0 * dx * dy)
+    zxx = ((east + west) - 2.0 * centre) / dx**2  # (E + W) first: bitwise even under a mirror
+    zyy = ((north + south) - 2.0 * centre) / dy**2
+    # (NE + SW) - (NW + SE): bitwise odd under a mirror and even under transposition
+    zxy = ((zp[2:, 2:] + zp[:-2, :-2]) - (zp[2:, :-2] + zp[:-2, 2:])) / (4.0 * dx * dy)
 
-    jacobian = np.sqrt(1.0 + zx**2 + zy**2)
+    jacobian = np.sqrt(1.0 + (zx**2 + zy**2))
     c = 1.0 / jacobian
     c2 = c * c
     return TerrainMetrics(

@@ -101,7 +101,6 @@ def _build(opt: SinglePhaseOptions):
         manning_g_n2: real  # g n_M^2
         navier_k: real
         curvature_cap: real  # concave curvature bounded at -cap c (0 = none)
-        rest_speed: real  # below this speed a stencil is at rest (round-off of a lake at rest)
 
     Params = wp.struct(Params, module=module)
 
@@ -110,12 +109,12 @@ def _build(opt: SinglePhaseOptions):
     @wp.func(module=module)
     def normal_c(zx: real, zy: real) -> real:
         """c = n_Z = 1/J (MODEL §3.3)."""
-        return real(1.0) / wp.sqrt(real(1.0) + zx * zx + zy * zy)
+        return real(1.0) / wp.sqrt(real(1.0) + (zx * zx + zy * zy))
 
     @wp.func(module=module)
     def normal_c_inv(zx: real, zy: real) -> real:
         """J = 1/c = sqrt(1 + zx^2 + zy^2)."""
-        return wp.sqrt(real(1.0) + zx * zx + zy * zy)
+        return wp.sqrt(real(1.0) + (zx * zx + zy * zy))
 
     @wp.func(module=module)
     def desingularised_velocity(h: real, hv: real, p: Params) -> real:
@@ -135,7 +134,7 @@ def _build(opt: SinglePhaseOptions):
     @wp.func(module=module)
     def curvature_kappa(vx: real, vy: real, zxx: real, zxy: real, zyy: real, c: real) -> real:
         """kappa(v) = -c (z_XX v_X^2 + 2 z_XY v_X v_Y + z_YY v_Y^2) (MODEL §3.3, A5)."""
-        return -c * (zxx * vx * vx + real(2.0) * zxy * vx * vy + zyy * vy * vy)
+        return -c * ((zxx * vx * vx + zyy * vy * vy) + real(2.0) * zxy * vx * vy)
 
     @wp.func(module=module)
     def reconstruct(
@@ -159,16 +158,17 @@ def _build(opt: SinglePhaseOptions):
         slope = limited(w0 - wm, wp_ - w0)
         w_minus = w0 - real(0.5) * slope
         w_plus = w0 + real(0.5) * slope
-        vmax = wp.max(wp.max(wp.abs(vn_m), wp.abs(vn_0)), wp.abs(vn_p))
-        vmax = wp.max(vmax, wp.max(wp.max(wp.abs(vt_m), wp.abs(vt_0)), wp.abs(vt_p)))
-        # a lake at rest (flat w, no velocity) keeps its reconstruction; anything else gets the
-        # positivity correction (the tolerance absorbs the round-off of an exact lake)
-        flat = wp.abs(slope) <= real(1.0e-5) * (w0 + p.desing_depth)
-        if vmax > p.rest_speed or not flat:
+        # a flat surface (a lake, at rest or not) keeps its reconstruction; anything else gets
+        # the positivity correction. The tolerance is relative to the terms whose cancellation
+        # makes an exact lake flat (bed offsets, surface height), i.e. it absorbs their round-off
+        # (summed in mirror-symmetric pairs, so a mirrored DEM makes the same decision)
+        scale = (wp.abs(dminus_0) + wp.abs(dplus_0)) + (wp.abs(dplus_m) + wp.abs(dminus_p)) + wp.abs(w0)
+        flat = wp.abs(slope) <= real(1.0e-5) * (scale + p.desing_depth)
+        if not flat:
             # KP 2007 positivity correction: keep the mean (the bed offsets of the two faces sum
             # to zero, corner-based bed) and move the surface to the bed where it dips below it,
-            # so both face depths lie in [0, 2h].  A lake at rest keeps its flat surface and is
-            # exact at the shoreline, where the dry-neighbour clip applies instead.
+            # so both face depths lie in [0, 2h].  A lake keeps its flat surface and is exact at
+            # the shoreline, where the dry-neighbour clip applies instead.
             if w_minus < dminus_0:
                 w_minus = dminus_0
                 w_plus = real(2.0) * w0 - dminus_0

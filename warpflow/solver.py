@@ -50,6 +50,11 @@ class SinglePhaseParameters:
     curvature_cap: float = 2.0
 
 
+def _sorted_sum(*arrays: np.ndarray) -> np.ndarray:
+    """Element-wise sum in ascending order: independent of the order of the arguments."""
+    return np.sort(np.stack(arrays), axis=0).sum(axis=0)
+
+
 def pad_bed_for(z: np.ndarray, width: int, boundaries: "Boundaries") -> np.ndarray:
     """The bed padded by ``width`` ghost layers: linearly extrapolated at open sides, mirrored
     (even reflection about the wall face) at walls, so a wall ghost is the interior's image
@@ -82,14 +87,16 @@ def bed_geometry(z: np.ndarray, dx: float, dy: float, boundaries: "Boundaries | 
     building lakes at rest.
     """
     zp = pad_bed_for(np.asarray(z, dtype=np.float64), GHOST + 1, boundaries or Boundaries())
-    corner = 0.25 * (zp[:-1, :-1] + zp[1:, :-1] + zp[:-1, 1:] + zp[1:, 1:])  # corner (j-1/2, i-1/2)
+    # means of four values are summed in sorted order, so a mirrored or transposed DEM gives
+    # bitwise the mirrored or transposed bed (the scheme's switches then decide identically)
+    corner = 0.25 * _sorted_sum(zp[:-1, :-1], zp[1:, :-1], zp[:-1, 1:], zp[1:, 1:])  # (j-1/2, i-1/2)
     sw, se = corner[:-1, :-1], corner[:-1, 1:]
     nw, ne = corner[1:, :-1], corner[1:, 1:]
     east = 0.5 * (se + ne)
     west = 0.5 * (sw + nw)
     north = 0.5 * (nw + ne)
     south = 0.5 * (sw + se)
-    zc = 0.25 * (sw + se + nw + ne)
+    zc = 0.25 * _sorted_sum(sw, se, nw, ne)
     # metrics of the true (extrapolated) terrain inside; wall ghosts get the mirror image, so a
     # ghost's metric equals its mirror cell's and the wall cells keep the terrain's slope
     m = terrain_metrics(pad_bed(np.asarray(z, dtype=np.float64), GHOST), dx, dy)
@@ -108,7 +115,7 @@ def bed_geometry(z: np.ndarray, dx: float, dy: float, boundaries: "Boundaries | 
             a[:G, :] = y_odd * a[2 * G - 1:G - 1:-1, :]
         if b.north:
             a[G + ny:, :] = y_odd * a[G + ny - 1:ny - 1:-1, :]
-    jacobian = np.sqrt(1.0 + metric["zx"] ** 2 + metric["zy"] ** 2)
+    jacobian = np.sqrt(1.0 + (metric["zx"] ** 2 + metric["zy"] ** 2))
     return {
         **metric,
         "d_west": west - zc, "d_east": east - zc, "d_south": south - zc, "d_north": north - zc,
@@ -209,8 +216,6 @@ class SinglePhaseSolver:
         p.manning_g_n2 = r(parameters.gravity * parameters.manning_n ** 2)
         p.navier_k = r(parameters.navier_k)
         p.curvature_cap = r(parameters.curvature_cap)
-        # speeds below 1e-3 sqrt(g eps) count as rest (round-off of an exact lake at rest)
-        p.rest_speed = r(1e-3 * math.sqrt(parameters.gravity * parameters.desingularisation_depth))
         self.params = p
 
     # ------------------------------------------------------------------ state in / out
@@ -278,6 +283,36 @@ class SinglePhaseSolver:
 
     def negative_depth_events(self) -> tuple[int, float]:
         return int(self.negative_count.numpy().sum()), float(self.negative_mass.numpy().sum())
+
+    # ------------------------------------------------------------------ checkpoints
+
+    def checkpoint(self) -> dict[str, np.ndarray]:
+        """Everything the next step depends on, as host arrays (raw, padded, solver precision):
+        restoring it gives a bitwise-identical continuation on the same device and precision."""
+        d = {f"state_{f}": self.state[f].numpy().copy() for f in self.FIELDS}
+        d["static"] = self._static[0].numpy().copy()
+        for name in ("time_arr", "dt_arr", "speed_max", "step_count", "negative_count", "negative_mass"):
+            d[name] = getattr(self, name).numpy().copy()
+        if self.max_depth is not None:
+            for name in ("max_depth", "max_speed", "arrival_time"):
+                d[name] = getattr(self, name).numpy().copy()
+        return d
+
+    def restore(self, d: dict[str, np.ndarray]):
+        """Inverse of `checkpoint`."""
+        wp = self.wp
+        for f in self.FIELDS:
+            self.state[f].assign(wp.array(np.asarray(d[f"state_{f}"]), dtype=self.real, device=self.device))
+        self._static[0].assign(wp.array(np.asarray(d["static"]), dtype=wp.int32, device=self.device))
+        for name in ("time_arr", "dt_arr", "speed_max", "step_count", "negative_count", "negative_mass"):
+            arr = getattr(self, name)
+            arr.assign(wp.array(np.asarray(d[name]), dtype=arr.dtype, device=self.device))
+        if "max_depth" in d:
+            if self.max_depth is None:
+                self.track_maxima(float(self.arrival_depth) if hasattr(self, "arrival_depth") else 0.0)
+            for name in ("max_depth", "max_speed", "arrival_time"):
+                arr = getattr(self, name)
+                arr.assign(wp.array(np.asarray(d[name]), dtype=arr.dtype, device=self.device))
 
     # ------------------------------------------------------------------ hazard maxima
 
