@@ -20,8 +20,11 @@ def pad_bed(z: np.ndarray, width: int = 2) -> np.ndarray:
     """Add ``width`` ghost layers on every side by linear extrapolation (§3.4 "Ghost cells").
 
     The edge slope is continued: ``z[-k] = (1+k) z[0] - k z[1]`` for k = 1..width, and the
-    same at the other edges. Columns are padded first, then rows of the padded array, so the
-    corners are extrapolated in both directions and a plane is reproduced exactly.
+    same at the other edges. A corner ghost at distances (k, l) from the corner node is the
+    bilinear extrapolation of the corner's 2 x 2 nodes,
+    ``((1+k)(1+l) z00 + k l z11) - ((1+l) k z01 + (1+k) l z10)`` (what padding columns and then
+    rows gives), evaluated in that symmetric grouping so that a transposed or mirrored DEM gets
+    bitwise the transposed or mirrored ghosts; a plane is reproduced (to round-off).
     Returns a new ``(ny + 2w, nx + 2w)`` array.
     """
     if isinstance(width, bool) or not isinstance(width, numbers.Integral) or width < 0:
@@ -29,15 +32,26 @@ def pad_bed(z: np.ndarray, width: int = 2) -> np.ndarray:
     z = np.asarray(z, dtype=np.float64)
     if z.ndim != 2 or min(z.shape) < 2:
         raise ValueError(f"pad_bed z has shape {z.shape}: must be 2-D with at least 2 nodes per direction")
-    k = np.arange(width, 0, -1, dtype=np.float64)  # distances of the ghost layers, outermost first
-    # X direction (axis 1)
-    left = (1.0 + k)[None, :] * z[:, :1] - k[None, :] * z[:, 1:2]
-    right = (1.0 + k[::-1])[None, :] * z[:, -1:] - k[::-1][None, :] * z[:, -2:-1]
-    zp = np.concatenate([left, z, right], axis=1)
-    # Y direction (axis 0), on the X-padded array so that the corners are filled too
-    bottom = (1.0 + k)[:, None] * zp[:1, :] - k[:, None] * zp[1:2, :]
-    top = (1.0 + k[::-1])[:, None] * zp[-1:, :] - k[::-1][:, None] * zp[-2:-1, :]
-    return np.concatenate([bottom, zp, top], axis=0)
+    w = width
+    ny, nx = z.shape
+    zp = np.empty((ny + 2 * w, nx + 2 * w), dtype=np.float64)
+    zp[w:w + ny, w:w + nx] = z
+    k = np.arange(w, 0, -1, dtype=np.float64)  # distances of the ghost layers, outermost first
+    kr = k[::-1]  # innermost first (the east and north sides)
+    # edges: X direction (axis 1) on the interior rows, Y direction (axis 0) on the interior columns
+    zp[w:w + ny, :w] = (1.0 + k)[None, :] * z[:, :1] - k[None, :] * z[:, 1:2]
+    zp[w:w + ny, w + nx:] = (1.0 + kr)[None, :] * z[:, -1:] - kr[None, :] * z[:, -2:-1]
+    zp[:w, w:w + nx] = (1.0 + k)[:, None] * z[:1, :] - k[:, None] * z[1:2, :]
+    zp[w + ny:, w:w + nx] = (1.0 + kr)[:, None] * z[-1:, :] - kr[:, None] * z[-2:-1, :]
+    # corners: kx along X, ly along Y; (a, bx, by, d) = corner node, its X and Y neighbours and
+    # the diagonal one
+    for rows, ly, r0, r1 in ((slice(0, w), k, 0, 1), (slice(w + ny, None), kr, -1, -2)):
+        for cols, kx, c0, c1 in ((slice(0, w), k, 0, 1), (slice(w + nx, None), kr, -1, -2)):
+            KX, LY = kx[None, :], ly[:, None]
+            a, bx, by, d = z[r0, c0], z[r0, c1], z[r1, c0], z[r1, c1]
+            zp[rows, cols] = (((1.0 + KX) * (1.0 + LY)) * a + (KX * LY) * d) \
+                - (((1.0 + LY) * KX) * bx + ((1.0 + KX) * LY) * by)
+    return zp
 
 
 @dataclass(frozen=True, eq=False)

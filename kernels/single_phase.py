@@ -134,7 +134,8 @@ def _build(opt: SinglePhaseOptions):
     @wp.func(module=module)
     def curvature_kappa(vx: real, vy: real, zxx: real, zxy: real, zyy: real, c: real) -> real:
         """kappa(v) = -c (z_XX v_X^2 + 2 z_XY v_X v_Y + z_YY v_Y^2) (MODEL §3.3, A5)."""
-        return -c * ((zxx * vx * vx + zyy * vy * vy) + real(2.0) * zxy * vx * vy)
+        # grouped so that x <-> y and x -> -x give bitwise the same value
+        return -c * ((zxx * vx * vx + zyy * vy * vy) + real(2.0) * zxy * (vx * vy))
 
     @wp.func(module=module)
     def reconstruct(
@@ -471,10 +472,14 @@ def _build(opt: SinglePhaseOptions):
 
     @wp.func(module=module)
     def drain_share(mass_flux: real, theta_minus_side: real, theta_plus_side: real) -> real:
-        """Draining factor of a face: that of the cell its mass flux leaves."""
+        """Draining factor of a face: that of the cell its mass flux leaves.  With no mass
+        crossing (walls: exactly zero) neither cell pays; the smaller factor is taken, which
+        does not depend on the face's orientation (a mirrored run decides identically)."""
         if mass_flux > real(0.0):
             return theta_minus_side
-        return theta_plus_side
+        if mass_flux < real(0.0):
+            return theta_plus_side
+        return wp.min(theta_minus_side, theta_plus_side)
 
     @wp.kernel(module=module)
     def update(
@@ -556,7 +561,7 @@ def _build(opt: SinglePhaseOptions):
 
         # J A (A = g^-1, MODEL §3.3): J A = c [[1 + zy^2, -zx zy], [-zx zy, 1 + zx^2]]
         ja11 = c0 * (real(1.0) + zy0 * zy0)
-        ja12 = -c0 * zx0 * zy0
+        ja12 = -c0 * (zx0 * zy0)  # zx zy first: bitwise even under x <-> y
         ja22 = c0 * (real(1.0) + zx0 * zx0)
 
         rhs_q = -mass

@@ -117,13 +117,14 @@ def dam_break(with_fields=True, refine=1.0, ny=4, device="cpu", precision="float
     return out
 
 
-def level_costs(refine=1.0, device="cpu", precision="float32", steps=200, warmup=20):
-    """Cell updates per second of each model level on the chute (the same scene and state):
-    single-phase granular, two_phase, two_phase + pore pressure, two_phase + hypoplasticity, full."""
+def level_costs(refine=1.0, device="cpu", precision="float32", steps=200, warmup=20, threads=1):
+    """Cell updates per second of each model level on the chute (the same scene and state, every
+    cell updated: no active region): single-phase granular, two_phase, two_phase + pore pressure,
+    two_phase + hypoplasticity, full."""
     nx, ny = int(round(160 * refine)) + 1, int(round(72 * refine)) + 1
     base = [f"terrain.nx={nx}", f"terrain.ny={ny}", f"terrain.dx={8.0 / (nx - 1)}", f"numerics.precision={precision}",
             "output.times=[]", "output.maps=[]", "physics.euler_basal=0.05", "physics.euler=0.0005",
-            "physics.hypoplastic_number=0.5"]
+            "physics.hypoplastic_number=0.5", "numerics.active_region=false", f"numerics.cpu_threads={threads}"]
     levels = {
         "granular": ["physics.model=granular"],
         "two_phase": ["physics.model=two_phase"],

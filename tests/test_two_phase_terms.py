@@ -406,3 +406,23 @@ def test_rigid_rotation_rotates_z_and_nothing_else():
         assert np.ptp(s.depth()[inner]) < 1e-14
         state = tuple(np.where(np.isfinite(st[k]), st[k], 0.0) for k in ("z11", "z22", "z12", "z33"))
     assert abs(tensor[0, 1] - z12) > 1e-3  # the components did rotate measurably
+
+
+def test_checkpoint_restore_continues_bitwise():
+    """`checkpoint` / `restore` (warpflow.checkpoint): the restored run repeats the original's next
+    steps bit for bit, maxima included."""
+    z, h, dx = dam_break_bed()
+    s = solver("full", z, dx, WALLS, **{**DAM, "euler": 0.00125, "euler_basal": 0.125, "hypoplastic_number": 1.5})
+    s.set_state(h, 0.0, 0.0, solid_fraction=0.6, pore_pressure=0.001, stress=0.1)
+    s.track_maxima(1e-3)
+    steps(s, 20)
+    saved = s.checkpoint()
+    steps(s, 15)
+    first = {k: v.copy() for k, v in s.checkpoint().items()}
+    s.restore(saved)
+    steps(s, 15)
+    second = s.checkpoint()
+    assert first.keys() == second.keys()
+    for k in first:
+        np.testing.assert_array_equal(second[k], first[k], err_msg=k)
+    assert s.steps == 35

@@ -1,19 +1,25 @@
 """The ``warpflow`` command line.
 
-    warpflow run SCENE.toml -o OUTDIR [--device cpu|cuda] [--precision float32|float64] [--set k=v ...]
-    warpflow demo -o OUTDIR          the paper's curved chute (embedded scene), no input files
+    warpflow run SCENE.toml -o OUTDIR [--device cpu|cuda] [--precision float32|float64] [--set k=v ...] [--resume]
+    warpflow demo -o OUTDIR [--resume]   the paper's curved chute (embedded scene), no input files
     warpflow info [SCENE.toml]       versions, devices, kernel cache; a scene's derived numbers
 
-User errors (bad scene, bad input file, unwritable output, unavailable device) exit with status 2
-and a one-paragraph message, never a traceback.
+Exit status (README "When things go wrong"): 0 the run is complete (summary.json written);
+2 a user error (bad scene, bad input file, unwritable output or disk full, unavailable device,
+nothing to resume, a non-finite state), with a one-paragraph message and never a traceback;
+130 / 143 stopped by SIGINT / SIGTERM after a step, with a checkpoint to ``--resume`` from.
+Warnings (a DEM without CRS, a reprojection) are one ``warpflow: warning:`` line each.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import shlex
+import signal
 import sys
 import textwrap
+import warnings
 
 USER_ERROR = 2
 
@@ -30,6 +36,8 @@ def _parser() -> argparse.ArgumentParser:
         sp.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
                         help="override any scene key, e.g. --set physics.basal_friction_angle=20")
         sp.add_argument("--progress", choices=("auto", "always", "never"), default=None)
+        sp.add_argument("--resume", action="store_true",
+                        help="continue the unfinished run in OUTDIR from its newest checkpoint")
 
     run = sub.add_parser("run", help="run a scene file")
     run.add_argument("scene", help="scene TOML file")
@@ -42,10 +50,33 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def _fail(message: str) -> int:
-    print("warpflow: error: " + textwrap.fill(" ".join(str(message).split()), width=100,
-                                               subsequent_indent="  "), file=sys.stderr)
-    return USER_ERROR
+def _paragraph(message: str) -> str:
+    # Paths and key names are never broken across lines (a test or a user may copy them).
+    return textwrap.fill(" ".join(str(message).split()), width=100, subsequent_indent="  ",
+                         break_long_words=False, break_on_hyphens=False)
+
+
+def _fail(message: str, status: int = USER_ERROR) -> int:
+    print("warpflow: error: " + _paragraph(message), file=sys.stderr)
+    return status
+
+
+def _warnings_as_lines(show_other):
+    """A warnings.showwarning: warnings for the user (a DEM without CRS, a reprojection) become
+    one 'warpflow: warning:' paragraph each; deprecations go where they went before."""
+    def show(message, category, filename, lineno, file=None, line=None):
+        if issubclass(category, (DeprecationWarning, PendingDeprecationWarning)):
+            return show_other(message, category, filename, lineno, file, line)
+        print("warpflow: warning: " + _paragraph(str(message)), file=sys.stderr)
+
+    return show
+
+
+def _resume_command(argv) -> str:
+    words = list(sys.argv[1:] if argv is None else argv)
+    if "--resume" not in words:
+        words.append("--resume")
+    return "warpflow " + shlex.join(words)
 
 
 def _check_device(device: str):
@@ -66,11 +97,12 @@ class _UserError(Exception):
 
 
 def _user_errors():
+    from .checkpoint import CheckpointError
     from .outputs import OutputError
     from .scene import SceneError
     from .simulation import SimulationError
 
-    errors = [SceneError, OutputError, SimulationError, _UserError, FileNotFoundError]
+    errors = [SceneError, OutputError, SimulationError, CheckpointError, _UserError, FileNotFoundError]
     try:
         from .dem.raster import RasterError
 
@@ -82,7 +114,16 @@ def _user_errors():
 
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
+    with warnings.catch_warnings():
+        warnings.simplefilter("default", UserWarning)
+        warnings.showwarning = _warnings_as_lines(warnings.showwarning)
+        return _main(args, argv)
+
+
+def _main(args, argv) -> int:
     user_errors = _user_errors()
+    from .outputs import RunInterrupted
+
     try:
         if args.command == "info":
             return _info(args)
@@ -96,15 +137,23 @@ def main(argv=None) -> int:
             scene = parse_scene(scene.to_dict(), overrides=args.overrides, source=str(scene.source))
         _check_device(args.device)
         summary = run_to_directory(scene, args.output, device=args.device, precision=args.precision,
-                                   progress=args.progress)
+                                   progress=args.progress, resume=args.resume, handle_signals=True)
     except user_errors as exc:
         return _fail(str(exc))
-    except KeyboardInterrupt:
-        return _fail("interrupted")
+    except RunInterrupted as exc:
+        print("warpflow: " + _paragraph(f"{exc}. Resume with: {_resume_command(argv)}"), file=sys.stderr)
+        return 128 + exc.signum
+    except KeyboardInterrupt as exc:
+        signum = getattr(exc, "signum", signal.SIGINT)
+        return _fail(f"interrupted by {signal.Signals(signum).name} before the run could stop after a step; "
+                     f"no new checkpoint was written. If the output directory holds one from earlier, "
+                     f"continue with: {_resume_command(argv)}", status=128 + signum)
     s = summary
+    resumed = s["extra"].get("resumed_from")
     print(f"warpflow: {s['steps']} steps to t = {s['simulated_time']:.6g} s in {s['wall_time']:.3g} s "
           f"({s['cell_updates_per_second']:.3g} cell-updates/s, {s['device']}, {s['precision']}); "
-          f"mass change {s['relative_mass_change']:.2e}; outputs in {args.output}")
+          f"mass change {s['relative_mass_change']:.2e}; outputs in {args.output}"
+          + (f" (resumed at step {resumed['step']})" if resumed else ""))
     return 0
 
 

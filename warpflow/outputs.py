@@ -8,32 +8,74 @@ files it writes (names reserved in README "Outputs"):
 * ``deposit_depth.tif``, ``max_depth.tif``, ``max_speed.tif``, ``arrival_time.tif``  (GeoTIFF)
 * ``deposit.png``    off-screen render of the deposit on the terrain
 
+* ``checkpoints/ckpt_<step>.npz``  restart checkpoints (`warpflow.checkpoint`) while the run is
+  unfinished; removed once summary.json is written
+
 ``summary.json`` is written last and atomically: an output directory without it holds an
-unfinished run.
+unfinished run (stopped by a signal, an error or a crash), which ``--resume`` continues from its
+newest checkpoint.
 """
 
 from __future__ import annotations
 
+import errno
 import os
 import sys
+from contextlib import contextmanager, nullcontext
 from pathlib import Path
 
 import numpy as np
 
 from . import __version__
 from .progress import ProgressBar
-from .scene import Scene
+from .checkpoint import (Checkpoint, CheckpointError, Checkpointer, CheckpointSchedule, LastGoodState,
+                         checkpoint_dir, latest_checkpoint, read_checkpoint, remove_checkpoints, stop_on_signals)
+from .scene import Scene, SceneError, parse_scene
 from .schedule import AtEnd, AtTimes, Any, EveryInterval, EveryNSteps
-from .simulation import Simulation
+from .simulation import Simulation, SimulationError, build_release, build_terrain, check_release
 
 SNAPSHOT_STATE_FIELDS = ("depth", "velocity_x", "velocity_y")
 
 
 class OutputError(RuntimeError):
-    """The output directory cannot be written."""
+    """The output directory cannot be written, or holds nothing to resume."""
 
 
-def prepare_output_dir(outdir: str | os.PathLike) -> Path:
+class RunInterrupted(Exception):
+    """The run was stopped by SIGINT/SIGTERM after a step; a checkpoint and the maps so far are
+    written, summary.json is not. ``signum``, ``checkpoint`` (path), ``time``, ``step``."""
+
+    def __init__(self, message: str, *, signum: int, checkpoint: Path, time: float, step: int):
+        super().__init__(message)
+        self.signum, self.checkpoint, self.time, self.step = signum, checkpoint, time, step
+
+
+def describe_os_error(exc: OSError, path, doing: str) -> str:
+    """One paragraph for a failed write: says "disk full" for ENOSPC, and names the file."""
+    text = str(exc)
+    if getattr(exc, "errno", None) == errno.ENOSPC or "no space left" in text.lower():
+        return (f"disk full (no space left on device) while {doing} '{path}'; free some space or choose "
+                "another directory with -o, then run again (or continue from the last checkpoint with --resume)")
+    if getattr(exc, "errno", None) == errno.EDQUOT:
+        return f"disk quota exceeded while {doing} '{path}'; free some space or choose another directory with -o"
+    return f"cannot write '{path}' while {doing} ({exc.strerror or text}); choose another directory with -o"
+
+
+@contextmanager
+def _writing(path, doing: str):
+    """OSError while writing ``path`` -> OutputError naming it (and "disk full" for ENOSPC)."""
+    try:
+        yield
+    except OutputError:
+        raise
+    except OSError as exc:
+        raise OutputError(describe_os_error(exc, path, doing)) from None
+
+
+def prepare_output_dir(outdir: str | os.PathLike, *, resume: bool = False, log=print) -> Path:
+    """Create ``outdir`` and check that it is writable. A fresh run removes an old summary.json
+    (it must not make this unfinished run look complete) and old checkpoints; a resumed one
+    refuses a directory that holds a complete run."""
     out = Path(outdir)
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -44,8 +86,17 @@ def prepare_output_dir(outdir: str | os.PathLike) -> Path:
         raise OutputError(f"output directory '{out}' is not writable ({exc.strerror or exc}); "
                           "choose another directory with -o") from None
     stale = out / "summary.json"
+    if resume:
+        if stale.exists():
+            raise OutputError(f"'{out}' holds a complete run ({stale} exists): there is nothing to resume; "
+                              "run without --resume to start it again, or choose another directory with -o")
+        return out
     if stale.exists():
-        stale.unlink()  # an old summary must not make this (unfinished) run look complete
+        stale.unlink()
+    removed = remove_checkpoints(checkpoint_dir(out))
+    if removed:
+        log(f"warpflow: removed {removed} checkpoint(s) of an earlier unfinished run in '{checkpoint_dir(out)}' "
+            "(use --resume to continue such a run)", file=sys.stderr)
     return out
 
 
@@ -58,37 +109,160 @@ def output_schedule(scene: Scene):
     return Any(*parts)
 
 
+def _snapshot_fields(scene: Scene) -> tuple[str, ...]:
+    fields = tuple(dict.fromkeys([*SNAPSHOT_STATE_FIELDS, *map(str, scene.output.fields)]))
+    return tuple(f for f in fields if f in ("depth", "velocity_x", "velocity_y", "speed", "momentum_x",
+                                            "momentum_y", "free_surface"))
+
+
+def _truncate_snapshots(path: Path, count: int) -> None:
+    """Keep the first ``count`` snapshots of a snapshot file (those a checkpoint knows of): later
+    ones were written after it and will be written again (layout: `warpflow.snapshots`)."""
+    import h5py
+
+    try:
+        with h5py.File(path, "a") as f:
+            have = min(f["index/time"].shape[0], f["index/step"].shape[0])
+            if have < count:
+                raise OutputError(f"'{path}' holds {have} complete snapshots but the checkpoint was taken after "
+                                  f"{count}: the file was replaced or damaged, so the run cannot be resumed; "
+                                  "run without --resume to start again")
+            f["index/time"].resize((count,))
+            f["index/step"].resize((count,))
+            for name in list(f["snapshots"]):
+                if int(name) >= count:
+                    del f["snapshots"][name]
+    except OutputError:
+        raise
+    except (OSError, KeyError, ValueError) as exc:
+        raise OutputError(f"'{path}' cannot be reopened to resume the run ({exc}); "
+                          "run without --resume to start again") from None
+
+
+def _resume_point(out: Path, scene: Scene, sim: Simulation, log) -> Checkpoint:
+    """The newest readable checkpoint in ``out``, checked against this run."""
+    directory = checkpoint_dir(out)
+    ckpt = latest_checkpoint(directory, warn=lambda m: log(f"warpflow: warning: {m}", file=sys.stderr))
+    if ckpt is None:
+        raise OutputError(
+            f"there is no checkpoint to resume from in '{directory}' (a run writes one when it is stopped by "
+            "SIGINT/SIGTERM, and every run.checkpoint_interval simulated / run.checkpoint_wall_interval wall "
+            "seconds); run without --resume to start again"
+        )
+    where = f"checkpoint '{ckpt.path}'"
+    if ckpt.meta.get("precision") != sim.precision:
+        raise CheckpointError(f"{where} was written in {ckpt.meta.get('precision')} but this run is in {sim.precision}; "
+                              "allowed: the same numerics.precision (or --precision) as the interrupted run")
+    fresh = sim.solver.checkpoint()
+    for key, a in fresh.items():
+        b = ckpt.solver.get(key)
+        if b is None or b.shape != a.shape or b.dtype != a.dtype:
+            got = "missing" if b is None else f"{b.dtype}{list(b.shape)}"
+            raise CheckpointError(f"{where} holds solver array {key!r} as {got}, this scene needs {a.dtype}{list(a.shape)}; "
+                                  "allowed: the terrain, model, integrator and precision of the interrupted run")
+    try:
+        before = parse_scene(ckpt.scene_text, source=str(ckpt.path)).to_dict()
+    except SceneError as exc:
+        log(f"warpflow: warning: the scene stored in {where} cannot be compared with this one ({exc})", file=sys.stderr)
+        before = scene.to_dict()
+    now = scene.to_dict()
+    changed = [(f"{sec}.{k}", before.get(sec, {}).get(k), v) for sec, table in now.items()
+               for k, v in table.items() if before.get(sec, {}).get(k) != v]
+    fatal = [c for c in changed if c[0].startswith("terrain.") or c[0] in RESUME_FIXED_KEYS]
+    if fatal:
+        listed = "; ".join(f"{k} = {new!r} (was {old!r})" for k, old, new in fatal)
+        raise CheckpointError(f"{where} was written by a different scene: {listed}; allowed: resume with the "
+                              f"same terrain and {', '.join(RESUME_FIXED_KEYS)} (other keys may change)")
+    if changed:
+        listed = "; ".join(f"{k} = {new!r} (was {old!r})" for k, old, new in changed)
+        log(f"warpflow: warning: resuming with a changed scene: {listed}", file=sys.stderr)
+    device = ckpt.meta.get("device")
+    if device and device != sim.device:
+        log(f"warpflow: warning: {where} was written on {device}, resumed on {sim.device}: the continuation is "
+            "not bitwise identical to an uninterrupted run", file=sys.stderr)
+    return ckpt
+
+
+#: Scene keys that must not change between a run and its resumption (besides all of [terrain]).
+RESUME_FIXED_KEYS = ("physics.model", "numerics.integrator", "output.fields", "output.snapshots")
+
+
 def run_to_directory(scene: Scene, outdir, *, device: str = "cpu", precision: str | None = None,
-                     progress: str | None = None, log=print) -> dict:
-    """Run ``scene`` and write all outputs into ``outdir``; returns the summary dict."""
+                     progress: str | None = None, log=print, resume: bool = False,
+                     handle_signals: bool = False) -> dict:
+    """Run ``scene`` and write all outputs into ``outdir``; returns the summary dict.
+
+    ``resume``: continue from the newest checkpoint in ``outdir/checkpoints`` (restores the
+    solver, step, time and hazard maxima; appends to snapshots.h5). ``handle_signals``:
+    SIGINT/SIGTERM stop the run after the current step, write a checkpoint and the maps so far,
+    and raise `RunInterrupted`. A non-finite state raises SimulationError after saving the last
+    good state as a checkpoint. Write failures are OutputError naming the file.
+    """
     from .snapshots import SnapshotWriter
     from .summary import RunSummary
 
-    out = prepare_output_dir(outdir)
-    sim = Simulation(scene, device=device, precision=precision)
+    terrain = build_terrain(scene)
+    release_depth = build_release(scene, terrain)
+    check_release(scene, terrain, release_depth)
+    out = prepare_output_dir(outdir, resume=resume, log=log)
+    sim = Simulation(scene, device=device, precision=precision, terrain=terrain, release_depth=release_depth)
     sim.solver.track_maxima(scene.output.arrival_threshold)
-    terrain = sim.terrain
-    fields = tuple(dict.fromkeys([*SNAPSHOT_STATE_FIELDS, *map(str, scene.output.fields)]))
-    fields = tuple(f for f in fields if f in ("depth", "velocity_x", "velocity_y", "speed", "momentum_x",
-                                              "momentum_y", "free_surface"))
+    restart = _resume_point(out, scene, sim, log) if resume else None
+    fields = _snapshot_fields(scene)
+    snapshot_path = out / "snapshots.h5"
     writer = None
     if scene.output.snapshots:
-        writer = SnapshotWriter(out / "snapshots.h5", sim.grid, scene_text=scene.to_toml(), crs=terrain.crs,
-                                transform=terrain.metadata.get("transform"), fields=fields,
-                                compression=scene.output.compression,
-                                extra_attrs={"model": str(scene.physics.model), "precision": sim.precision,
-                                             "device": device})
-        writer.write_static("elevation", terrain.z)
+        if restart is not None:
+            if not snapshot_path.exists():
+                raise OutputError(f"'{snapshot_path}' is missing, so the run in '{out}' cannot be resumed; "
+                                  "run without --resume to start again")
+            _truncate_snapshots(snapshot_path, restart.snapshot_count)
+        with _writing(snapshot_path, "opening the snapshot file"):
+            writer = SnapshotWriter(snapshot_path, sim.grid, scene_text=scene.to_toml(), crs=terrain.crs,
+                                    transform=terrain.metadata.get("transform"), fields=fields,
+                                    compression=scene.output.compression,
+                                    extra_attrs={"model": str(scene.physics.model), "precision": sim.precision,
+                                                 "device": device},
+                                    mode="a" if restart is not None else "w")
+            if restart is None:
+                writer.write_static("elevation", terrain.z)
 
         def write_snapshot(s: Simulation):
-            writer.write(s.time, s.step, s.fields(fields))
+            with _writing(snapshot_path, f"writing the snapshot at t = {s.time:.6g} s to"):
+                writer.write(s.time, s.step, s.fields(fields))
 
         sim.add_callback(write_snapshot, output_schedule(scene), name="snapshots")
 
+    def snapshot_count() -> int:
+        return writer.count if writer is not None else 0
+
     bar = ProgressBar(scene.run.end_time, enabled=str(progress or scene.run.progress))
     sim.add_callback(lambda s: bar.update(s.time, s.step), EveryNSteps(1), name="progress")
+    last_good = LastGoodState(snapshot_count)
+    sim.add_callback(last_good, EveryNSteps(scene.run.nan_check_interval), name="last_good_state")
+    checkpointer = Checkpointer(checkpoint_dir(out), scene.to_toml(), keep=scene.run.keep_checkpoints,
+                                snapshot_count=snapshot_count, end_time=scene.run.end_time, device=device)
+
+    def write_checkpoint_(s: Simulation):
+        with _writing(checkpointer.directory, "writing a checkpoint into"):
+            checkpointer(s)
+
+    sim.add_callback(write_checkpoint_, CheckpointSchedule(scene.run.checkpoint_interval,
+                                                           scene.run.checkpoint_wall_interval), name="checkpoint")
+    resumed_from = None
+    if restart is not None:
+        sim.restore_state(restart.state)
+        checkpointer.last_step, checkpointer.last_path = restart.step, restart.path
+        resumed_from = {"checkpoint": str(restart.path), "step": restart.step, "time": restart.time}
+        log(f"warpflow: resuming from {restart.path} (t = {restart.time:.6g} s, step {restart.step}, "
+            f"{restart.snapshot_count} snapshots)", file=sys.stderr)
+
+    guard = stop_on_signals(sim) if handle_signals else nullcontext([])
     try:
-        stats = sim.run()
+        with guard as received:
+            stats = sim.run()
+    except SimulationError as exc:
+        raise SimulationError(f"{exc}. {_save_last_good(sim, last_good, checkpointer)}") from None
     finally:
         bar.close()
         if writer is not None:
@@ -96,16 +270,31 @@ def run_to_directory(scene: Scene, outdir, *, device: str = "cpu", precision: st
 
     final_depth = sim.field("depth")
     maxima = sim.solver.maxima()
-    maps_written = write_maps(out, scene, sim, final_depth, maxima, log=log)
+    if received and stats.stop_reason.startswith("interrupted"):
+        signum = received[0]
+        with _writing(checkpointer.directory, "writing the checkpoint of the interrupted run into"):
+            path = checkpointer.write(sim, reason=stats.stop_reason)
+        with _writing(out, "writing the maps so far into"):
+            maps = write_maps(out, scene, sim, final_depth, maxima, log=log)
+        raise RunInterrupted(
+            f"{stats.stop_reason} at t = {sim.time:.6g} s (step {sim.step} of the run, end time "
+            f"{scene.run.end_time:g} s): checkpoint written to '{path}'"
+            + (f", maps so far ({', '.join(maps)}) in '{out}'" if maps else "")
+            + "; the run is unfinished (no summary.json)",
+            signum=signum, checkpoint=path, time=sim.time, step=sim.step)
+
+    with _writing(out, "writing the hazard maps into"):
+        maps_written = write_maps(out, scene, sim, final_depth, maxima, log=log)
+    wall_time = sim.wall_time
     summary = RunSummary(
         released_volume=sim.released_volume,
         final_volume=sim.volume(),
         relative_mass_change=(sim.volume() - sim.released_volume) / sim.released_volume
         if sim.released_volume > 0 else 0.0,
         simulated_time=sim.time,
-        steps=stats.steps,
-        wall_time=stats.wall_time,
-        cell_updates_per_second=stats.cell_updates_per_second,
+        steps=sim.step,
+        wall_time=wall_time,
+        cell_updates_per_second=stats.cells * sim.step / wall_time if wall_time > 0 else float("nan"),
         cells=stats.cells,
         device=device,
         precision=sim.precision,
@@ -117,10 +306,35 @@ def run_to_directory(scene: Scene, outdir, *, device: str = "cpu", precision: st
             "negative_depth_clips": sim.solver.negative_depth_events()[0],
             "outputs": ["snapshots.h5"] * bool(writer) + maps_written,
             "grid": {"nx": sim.grid.nx, "ny": sim.grid.ny, "dx": sim.grid.dx, "dy": sim.grid.dy},
+            "resumed_from": resumed_from,
         },
     )
-    summary.write(out / "summary.json")
+    with _writing(out / "summary.json", "writing"):
+        summary.write(out / "summary.json")
+    remove_checkpoints(checkpoint_dir(out))  # the run is complete: nothing left to resume
     return summary.to_dict()
+
+
+def _save_last_good(sim: Simulation, last_good: LastGoodState, checkpointer: Checkpointer) -> str:
+    """Save the newest good state (the last checkpoint, or the state at the last passed NaN
+    check if newer) and say where it is."""
+    state = last_good.state
+    if state is not None and (checkpointer.last_step is None or state["step"] > checkpointer.last_step):
+        try:
+            path = checkpointer.write_state(state, sim, reason=f"last good state before non-finite values "
+                                                               f"(step {sim.step})",
+                                            snapshot_count=last_good.snapshots)
+        except OSError as exc:
+            return f"The last good state could not be saved ({describe_os_error(exc, checkpointer.directory, 'writing into')})"
+        step, t = state["step"], state["time"]
+    elif checkpointer.last_path is not None:
+        path, step = checkpointer.last_path, checkpointer.last_step
+        t = read_checkpoint(path).time
+    else:
+        return "No good state could be saved"
+    return (f"The last good state (t = {t:.6g} s, step {step}) is saved in '{path}': change the scene (e.g. a "
+            "smaller numerics.cfl or more terrain.smoothing_passes) and continue from it with --resume, or "
+            "inspect it with warpflow.checkpoint.read_checkpoint")
 
 
 def write_maps(out: Path, scene: Scene, sim: Simulation, final_depth, maxima, log=print) -> list[str]:

@@ -744,6 +744,18 @@ class RunConfig(_Section):
     nan_check_interval: int = _param(
         100, "check the state for NaN every this many steps", unit="steps", range=Range(1)
     )
+    checkpoint_interval: float = _param(
+        0.0,
+        "write a restart checkpoint (OUTDIR/checkpoints/) at the first step after every this much "
+        "simulated time; 0 = none. Never shortens dt, so it does not change the results",
+        unit="s",
+        range=_non_negative(),
+    )
+    checkpoint_wall_interval: float = _param(
+        600.0, "also write a checkpoint after every this many wall-clock seconds; 0 = none", unit="s",
+        range=_non_negative(),
+    )
+    keep_checkpoints: int = _param(2, "checkpoints kept: the newest this many", range=Range(1))
 
 
 @dataclass(frozen=True)

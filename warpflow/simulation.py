@@ -9,6 +9,7 @@ physical units through `field`.
 
 from __future__ import annotations
 
+import math
 import os
 import time as _time
 from dataclasses import dataclass
@@ -97,6 +98,38 @@ def _scaled(h: np.ndarray, volume: float, terrain: dem.Terrain) -> np.ndarray:
     if current <= 0:
         raise SceneError(f"release.volume = {volume} was asked for, but the release shape has zero volume")
     return h * (volume / current)
+
+
+def check_release(scene: Scene, terrain: dem.Terrain, depth: np.ndarray) -> None:
+    """Refuse a release that puts no material on the terrain, or puts it where the DEM has no data
+    (SceneError naming the [release] section, what it asked for and the terrain's extent)."""
+    r = scene.release
+    kind = str(r.kind)
+    g = terrain.grid
+    xmin, ymin, xmax, ymax = g.extent
+    extent = f"the terrain covers x in [{xmin:.6g}, {xmax:.6g}] m, y in [{ymin:.6g}, {ymax:.6g}] m"
+    if not np.any(np.asarray(depth) > 0):
+        if kind == "none":
+            asked = 'release.kind = "none" releases nothing'
+        elif kind == "raster":
+            asked = f"release.path = {r.path!r} puts no thickness on the terrain"
+        else:
+            where = "arc length" if kind == "chute_cap" else "centre"
+            asked = (f'release.kind = "{kind}" with {where} (x, y) = ({r.x:.6g}, {r.y:.6g}) m, radius_x = '
+                     f"{r.radius_x:.6g} m, radius_y = {r.semi_axis_y:.6g} m puts no material on the terrain ({extent})")
+        raise SceneError(f"released volume is zero: {asked}", subject="[release]", source=scene.source,
+                         allowed="a release with thickness > 0 on the terrain (move release.x / release.y inside "
+                                 "the terrain, or enlarge the release)")
+    mask = terrain.metadata.get("nodata_mask") if terrain.metadata else None
+    if mask is not None:
+        bad = (np.asarray(depth) > 0) & np.asarray(mask, dtype=bool)
+        if bad.any():
+            j, i = (int(k[0]) for k in np.nonzero(bad))
+            raise SceneError(
+                f"puts material on {int(bad.sum())} cells where the DEM {terrain.metadata.get('source', '')!r} has "
+                f"no data (filled), the first at x = {g.x[i]:.6g} m, y = {g.y[j]:.6g} m",
+                subject="[release]", source=scene.source,
+                allowed="a release on valid DEM cells only (move release.x / release.y, or crop the DEM)")
 
 
 def make_solver(scene: Scene, terrain: dem.Terrain, device: str, precision: str):
@@ -233,9 +266,13 @@ class Simulation:
         self.callbacks.append(cb)
         return cb
 
-    def stop(self, reason: str = "stopped by a callback"):
-        """Ask the loop to stop after the current step (for stop rules and signal handlers)."""
+    def stop(self, reason: str = "stopped by a callback", final: bool = True):
+        """Ask the loop to stop after the current step (for stop rules and signal handlers).
+
+        ``final=False`` also skips the end-of-run callbacks (an interrupted run writes no final
+        snapshot, so that resuming it gives the same snapshots as an uninterrupted run)."""
         self._stop_reason = reason
+        self._stop_final = final
 
     # ------------------------------------------------------------------ loop
 
@@ -244,37 +281,81 @@ class Simulation:
         return self.solver.time
 
     def run(self, end_time: float | None = None, max_steps: int | None = None) -> RunStats:
+        """Advance to ``end_time`` (default ``run.end_time``), calling the callbacks.
+
+        ``max_steps`` stops after that many steps of this call; without it the scene's
+        ``run.max_steps`` counts every step of the simulation, those before a `restore_state`
+        included, so a resumed run stops where an uninterrupted one would. A `stop` asked for
+        during the step that reaches the end time leaves the run complete (reason "end_time").
+        """
         end = float(self.scene.run.end_time if end_time is None else end_time)
-        limit = self.scene.run.max_steps if max_steps is None else max_steps
+        if max_steps is None:
+            limit, counted_from = self.scene.run.max_steps, 0
+        else:
+            limit, counted_from = max_steps, self.step
         self._stop_reason = None
+        self._stop_final = True
         start_step = self.step
         if self.step == 0:
             for cb in self.callbacks:
                 if cb.schedule.due(self.step, self.time):
                     cb.func(self)
         wall0 = _time.perf_counter()
+        self._running_since = wall0
         reason = "end_time"
         chunk = 1 if self.solver.device.is_cpu else self.solver.region_refresh
-        while self.time < end - time_tolerance(end):
-            target = min(end, next_output_time(self.callbacks, self.time))
-            steps = self.solver.advance(target, max_steps=chunk)
-            self.step += steps
-            t = self.time
-            for cb in self.callbacks:
-                if cb.schedule.due(self.step, t):
-                    cb.func(self)
-            if self._stop_reason:
-                reason = self._stop_reason
-                break
-            if limit and self.step - start_step >= limit:
-                reason = "max_steps"
-                break
+        try:
+            while self.time < end - time_tolerance(end):
+                target = min(end, next_output_time(self.callbacks, self.time))
+                steps = self.solver.advance(target, max_steps=chunk)
+                self.step += steps
+                t = self.time
+                if not math.isfinite(t):  # a NaN time would end the loop as if it were complete
+                    self.check_finite()
+                    raise SimulationError(f"non-finite time t = {t} after step {self.step} (time step "
+                                          f"{self.solver.last_dt}); the state itself is finite")
+                for cb in self.callbacks:
+                    if cb.schedule.due(self.step, t):
+                        cb.func(self)
+                if self._stop_reason and t < end - time_tolerance(end):
+                    reason = self._stop_reason
+                    break
+                if limit and self.step - counted_from >= limit:
+                    reason = "max_steps"
+                    break
+        finally:
+            self._running_since = None
         elapsed = _time.perf_counter() - wall0
         self.wall_time += elapsed
-        for cb in self.callbacks:
-            if cb.schedule.final(self.step, self.time):
-                cb.func(self)
+        if reason == "end_time" or self._stop_final:
+            for cb in self.callbacks:
+                if cb.schedule.final(self.step, self.time):
+                    cb.func(self)
         return RunStats(self.step - start_step, self.time, elapsed, self.grid.nx * self.grid.ny, reason)
+
+    # ------------------------------------------------------------------ restart
+
+    def checkpoint_state(self) -> dict:
+        """What a restart needs: the solver's ``checkpoint()`` arrays (bitwise) and the loop's
+        step count, time, wall time so far and released volume (`warpflow.checkpoint`)."""
+        wall = self.wall_time
+        running_since = getattr(self, "_running_since", None)
+        if running_since is not None:
+            wall += _time.perf_counter() - running_since
+        return {"solver": self.solver.checkpoint(), "step": self.step, "time": self.time,
+                "wall_time": wall, "released_volume": self.released_volume}
+
+    def restore_state(self, state: dict):
+        """Inverse of `checkpoint_state`. The schedules of the callbacks added so far are reset
+        to the restored time, so outputs already written are not written again: add the
+        callbacks first."""
+        self.solver.restore(state["solver"])
+        self.step = int(state["step"])
+        self.wall_time = float(state.get("wall_time", 0.0))
+        self.released_volume = float(state["released_volume"])
+        t = self.time
+        for cb in self.callbacks:
+            cb.schedule.reset(t)
 
     # ------------------------------------------------------------------ fields
 
@@ -333,5 +414,5 @@ def _nan_check(sim: Simulation):
     sim.check_finite()
 
 
-__all__ = ["Simulation", "SimulationError", "RunStats", "build_terrain", "build_release", "make_solver",
-           "FIELD_UNITS"]
+__all__ = ["Simulation", "SimulationError", "RunStats", "build_terrain", "build_release", "check_release",
+           "make_solver", "FIELD_UNITS"]

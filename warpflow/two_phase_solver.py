@@ -385,6 +385,36 @@ class TwoPhaseSolver:
         """(count of clips beyond 1% of h_dry, clipped phase mass sum J h nu_a [m])."""
         return int(self.negative_count.numpy().sum()), float(self.negative_mass.numpy().sum()) * self.length_scale
 
+    # ------------------------------------------------------------------ checkpoints
+
+    _SCALARS = ("time_arr", "dt_arr", "speed_max", "step_count", "negative_count", "negative_mass", "max_nu")
+
+    def checkpoint(self) -> dict[str, np.ndarray]:
+        """Everything the next step depends on, as host arrays (raw, padded, solver precision):
+        restoring it gives a bitwise-identical continuation on the same device and precision."""
+        d = {"state": self.state.numpy().copy(), "static": self._static[0].numpy().copy()}
+        for name in self._SCALARS:
+            d[name] = getattr(self, name).numpy().copy()
+        if self.max_depth is not None:
+            for name in ("max_depth", "max_speed", "arrival_time"):
+                d[name] = getattr(self, name).numpy().copy()
+        return d
+
+    def restore(self, d: dict[str, np.ndarray]):
+        """Inverse of `checkpoint`."""
+        wp = self.wp
+        self.state.assign(wp.array(np.asarray(d["state"]), dtype=self.real, device=self.device))
+        self._static[0].assign(wp.array(np.asarray(d["static"]), dtype=wp.int32, device=self.device))
+        for name in self._SCALARS:
+            arr = getattr(self, name)
+            arr.assign(wp.array(np.asarray(d[name]), dtype=arr.dtype, device=self.device))
+        if "max_depth" in d:
+            if self.max_depth is None:
+                self.track_maxima(0.0)
+            for name in ("max_depth", "max_speed", "arrival_time"):
+                arr = getattr(self, name)
+                arr.assign(wp.array(np.asarray(d[name]), dtype=arr.dtype, device=self.device))
+
     # ------------------------------------------------------------------ hazard maxima
 
     def track_maxima(self, arrival_depth: float):
