@@ -25,6 +25,12 @@ Discretisation in one sentence per term (derivations in docs/NUMERICS.md):
   ``pressure_form == "conservative"`` (then exact at rest wherever c is constant, e.g. planes).
 * At a face the inner side cannot reach (``w`` below the face bed) the depth is zero and the
   gravity source uses the water level instead of the bed there, so shorelines stay at rest.
+* A cell at or below the dry depth is dry throughout: no velocity, no sources, no face depths
+  of its own; next to it a wet cell's face state is clipped to what lies above the dry cell's
+  surface (bed plus film), so a shoreline cell holding a film is as much at rest as an empty one.
+* Every expression is grouped so that x -> -x and x <-> y map its floating-point evaluation onto
+  itself (pairs in a fixed order, ties broken symmetrically): the switches (flatness, dry depth,
+  draining, clips, bounds) then decide identically in a mirrored or transposed run.
 * Coulomb friction is applied by clipping the Euler sub-step momentum (MODEL §5.5, §9 finding 14);
   a face between two cells that friction holds (or that are dry) gets no numerical diffusion
   (static-face rule, §9 finding 5).
@@ -180,7 +186,10 @@ def _build(opt: SinglePhaseOptions):
         h_plus = (w_plus - dplus_0) / c_0
         bed_minus = dminus_0
         bed_plus = dplus_0
-        if h_0 <= real(0.0):
+        if h_0 <= p.dry_depth:
+            # a dry cell (a film at most) has no face depths of its own, as its neighbours'
+            # dry_neighbour_clip assumes: a film at a lake's shoreline must not extend the lake
+            # surface to its faces while the lake side sees it as dry (BUG-6)
             h_minus = real(0.0)
             h_plus = real(0.0)
         if h_minus <= real(0.0):
@@ -205,15 +214,18 @@ def _build(opt: SinglePhaseOptions):
 
     @wp.func(module=module)
     def dry_neighbour_clip(h_face: real, bed_face: real, c_own: real, d_own: real, d_other: real,
-                           h_other: real, p: Params):
+                           h_other: real, c_other: real, p: Params):
         """Depth and effective bed offset of a face state next to a dry cell.
 
         ``d_own``/``d_other`` are the face bed minus each cell's bed, so the dry neighbour's bed
         lies ``d_own - d_other`` above the own cell bed, i.e. ``-d_other`` above the face bed.
+        A dry cell may hold a film (depth up to the dry depth, no velocity, no face depths of
+        its own): the obstacle is its surface, so a lake whose shoreline cell holds a film is
+        as exactly at rest as one whose shoreline cell is empty.
         """
         if h_other > p.dry_depth:
             return h_face, bed_face
-        rise = wp.max(real(0.0), -d_other)  # dry cell bed above the face bed
+        rise = wp.max(real(0.0), c_other * h_other - d_other)  # dry cell surface above the face bed
         level = c_own * h_face  # water surface above the face bed
         if level > rise:
             return (level - rise) / c_own, bed_face + rise
@@ -308,8 +320,8 @@ def _build(opt: SinglePhaseOptions):
         # hydrostatic clipping against a dry neighbour (Audusse et al. 2004 in KP form): water may
         # cross a face into a dry cell only above that cell's bed; the gravity term then sees the
         # effective bed, so a lake whose shoreline lies between a wet and a dry cell stays at rest
-        hL, bL = dry_neighbour_clip(hp1, bp1, c[1], dplus[1], dminus[2], h[2], p)
-        hR, bR = dry_neighbour_clip(hm2, bm2, c[2], dminus[2], dplus[1], h[1], p)
+        hL, bL = dry_neighbour_clip(hp1, bp1, c[1], dplus[1], dminus[2], h[2], c[2], p)
+        hR, bR = dry_neighbour_clip(hm2, bm2, c[2], dminus[2], dplus[1], h[1], c[1], p)
         if hL == real(0.0):
             vnp1 = real(0.0)
             vtp1 = real(0.0)

@@ -608,22 +608,14 @@ def _build(opt: TwoPhaseOptions):
         return limited_face(um, c0[k], up, sign)
 
     @wp.func(module=module)
-    def moving_stencil(cm: vecC, c0: vecC, cp: vecC) -> bool:
-        """Any phase velocity of the three cells non-zero (the KP correction is skipped at rest)."""
-        moving = int(0)
-        for k in range(C_VSN, C_VFT + 1):
-            if cm[k] != real(0.0) or c0[k] != real(0.0) or cp[k] != real(0.0):
-                moving = 1
-        return moving == 1
-
-    @wp.func(module=module)
     def side_state(cm: vecC, c0: vecC, cp: vecC, dplus_m: real, dminus_0: real, dplus_0: real,
                    dminus_p: real, sign: real, p: Params) -> vecS:
         """State of the centre cell on its plus (sign = 1) or minus (sign = -1) face.
 
         w = zc + c h relative to the centre cell's bed with the Kurganov-Petrova positivity
-        correction where the stencil moves (as single_phase.reconstruct), then the solid
-        fraction, both velocities, e and Z as limited primitives."""
+        correction wherever the surface is not flat (as single_phase.reconstruct: a lake keeps
+        its flat surface and is exact), then the solid fraction, both velocities, e and Z as
+        limited primitives."""
         out = vecS()
         w0 = c0[C_C] * c0[C_H]
         wm = (dminus_0 - dplus_m) + cm[C_C] * cm[C_H]
@@ -631,7 +623,9 @@ def _build(opt: TwoPhaseOptions):
         slope = limited(w0 - wm, wp_ - w0)
         w_minus = w0 - real(0.5) * slope
         w_plus = w0 + real(0.5) * slope
-        if moving_stencil(cm, c0, cp):
+        # flat to within the round-off of the terms whose cancellation makes a lake flat
+        scale = (wp.abs(dminus_0) + wp.abs(dplus_0)) + (wp.abs(dplus_m) + wp.abs(dminus_p)) + wp.abs(w0)
+        if wp.abs(slope) > real(1.0e-5) * (scale + p.desing_depth):
             if w_minus < dminus_0:
                 w_minus = dminus_0
                 w_plus = real(2.0) * w0 - dminus_0

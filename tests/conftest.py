@@ -49,9 +49,11 @@ WALLS_ALL = Boundaries(west=True, east=True, south=True, north=True)
 ANALYTIC_NUMERICS = dict(cfl=0.2, dry_depth=1e-6, desingularisation_depth=1e-5)
 
 KNOWN_BUGS = {
-    "BUG-6": "BUG-6 a float32 lake at rest on a sloping bed is unstable: on a 5 deg plane its "
-             "round-off velocities grow from 2e-7 m/s (10 steps) to 1e-4 (1000) and 0.4 m/s "
-             "(3000 steps); float64 stays at 2e-15 (docs/VERIFICATION.md)",
+    "BUG-7": "BUG-7 a lake whose shoreline cell is thin but wet (dry depth < h < about "
+             "2 g tan^2(slope) dt^2) is unstable: the flat-lake reconstruction gives that cell a "
+             "face depth of dx tan(slope) / 2 whatever its own depth, too stiff for the explicit "
+             "step; on a 5 deg plane h = 1e-4 m reaches 0.35 m/s in 100 steps, float64 too "
+             "(docs/VERIFICATION.md)",
 }
 
 

@@ -56,14 +56,15 @@ def test_lake_in_parabolic_bowl_stays_at_rest(precision):
 
 @pytest.mark.parametrize("pressure_form, precision", [
     ("conservative", "float64"),
-    pytest.param("conservative", "float32", marks=known_bug("BUG-6")),
+    ("conservative", "float32"),
     ("potential", "float64"),
-    pytest.param("potential", "float32", marks=known_bug("BUG-6")),
+    ("potential", "float32"),
 ])
 def test_lake_on_inclined_plane_stays_at_rest(pressure_form, precision):
     """On a plane c is constant, so both pressure forms are exact for zc + c h = level. The lake
     fills the lower half of a 5-degree strip and is held by the east wall (whose ghosts mirror the
-    bed). 3 * STEPS steps: a float32 instability needs more than 1000 to show (BUG-6)."""
+    bed); its level is the bed of the shoreline cell, which starts empty. 3 * STEPS steps: float32
+    round-off puts a film into that cell after about 600 steps (BUG-6, fixed: docs/VERIFICATION.md)."""
     terrain = dem.inclined_plane(40, 5, 1.0, slope_deg=5.0)
     solver = make_solver(terrain.z, 1.0, pressure_form=pressure_form, precision=precision,
                          boundaries=WALLS_ALL, **NUMERICS)
@@ -72,6 +73,41 @@ def test_lake_on_inclined_plane_stays_at_rest(pressure_form, precision):
     run_steps(solver, 3 * STEPS)
     assert_at_rest(f"lake_on_plane[{pressure_form},{precision}]", solver, h0, ROUND_OFF[precision],
                    ROUND_OFF[precision], relative_volume_change=solver.volume() / volume0 - 1.0)
+
+
+@pytest.mark.parametrize("precision", PRECISIONS)
+def test_lake_with_a_film_in_its_shoreline_cell_stays_at_rest(precision):
+    """The plane lake with its level half the dry depth above the shoreline cell's bed: that cell
+    holds a film (h = 5e-7 m < dry depth 1e-6 m), which is dry (no velocity, no face depths of
+    its own) and, at its faces, an obstacle of its own surface height. Before BUG-6 was fixed the
+    film was wet for its own reconstruction and dry for its neighbour's clip: 1.3e-3 m/s in one
+    step, float64 too."""
+    terrain = dem.inclined_plane(40, 5, 1.0, slope_deg=5.0)
+    solver = make_solver(terrain.z, 1.0, precision=precision, boundaries=WALLS_ALL, **NUMERICS)
+    solver.set_state(solver.lake_at_rest(float(terrain.z[0, 20]) + 0.5 * NUMERICS["dry_depth"]))
+    h0 = solver.depth()
+    assert 0.0 < h0[2, 20] < NUMERICS["dry_depth"] and h0[2, 19] == 0.0
+    run_steps(solver, STEPS)
+    assert_at_rest(f"lake_with_film_shoreline[{precision}]", solver, h0, ROUND_OFF[precision],
+                   ROUND_OFF[precision])
+
+
+@pytest.mark.parametrize("shoreline_depth", [
+    1e-2,
+    pytest.param(1e-4, marks=known_bug("BUG-7")),
+])
+def test_lake_with_a_thin_wet_shoreline_cell_stays_at_rest(shoreline_depth):
+    """The plane lake with its level ``shoreline_depth`` above the shoreline cell's bed (float64):
+    a wet shoreline cell keeps the flat lake surface up to its faces, so its face depth towards
+    the lake is dx tan(5 deg) / 2 = 4.4 cm whatever its own depth. Thin ones are stiff (BUG-7)."""
+    terrain = dem.inclined_plane(40, 5, 1.0, slope_deg=5.0)
+    solver = make_solver(terrain.z, 1.0, boundaries=WALLS_ALL, **NUMERICS)
+    solver.set_state(solver.lake_at_rest(float(terrain.z[0, 20]) + shoreline_depth))
+    h0 = solver.depth()
+    assert 0.99 * shoreline_depth < h0[2, 20] < 1.01 * shoreline_depth and h0[2, 19] == 0.0
+    run_steps(solver, STEPS)
+    assert_at_rest(f"lake_with_thin_shoreline[{shoreline_depth}]", solver, h0, ROUND_OFF["float64"],
+                   ROUND_OFF["float64"])
 
 
 # ----------------------------------------------------------------------------- friction-held masses

@@ -359,7 +359,7 @@ def _enospc(*args, **kwargs):
     ("warpflow.snapshots.SnapshotWriter.write", "while writing the snapshot at t = 0 s to '{out}/snapshots.h5'"),
     ("warpflow.snapshots.SnapshotWriter.write_static", "while opening the snapshot file '{out}/snapshots.h5'"),
     ("warpflow.summary.write_json_atomic", "while writing '{out}/summary.json'"),
-    ("warpflow.checkpoint.write_checkpoint", "while writing a checkpoint into '{out}/checkpoints'"),
+    ("warpflow.checkpoint.write_checkpoint", "while writing the checkpoint '{out}/checkpoints/ckpt_0000"),
 ])
 def test_disk_full(tmp_path, dem, capsys, monkeypatch, target, where):
     monkeypatch.setattr(target, _enospc)
@@ -368,6 +368,28 @@ def test_disk_full(tmp_path, dem, capsys, monkeypatch, target, where):
                          "--set", "run.checkpoint_interval=0.1")
     assert_user_error(rc, err, out, "disk full (no space left on device)", where.format(out=out),
                       "free some space or choose another directory with -o")
+
+
+def test_nearly_full_disk_is_refused_before_hdf5_writes(tmp_path, dem, capsys, monkeypatch):
+    """h5py crashes the process when the disk fills during a flush, so a snapshot that would
+    not fit uncompressed is refused first: here the disk fills before the final snapshot."""
+    import shutil
+
+    real, calls = shutil.disk_usage, []
+
+    def filling_up(path):
+        calls.append(path)
+        usage = real(path)
+        return type(usage)(usage.total, usage.used, usage.free if len(calls) <= 2 else 4096)
+
+    monkeypatch.setattr(shutil, "disk_usage", filling_up)
+    out = tmp_path / "out"
+    rc, _, err = run_cli(capsys, "run", write_scene(tmp_path, dem), "-o", out)
+    assert_user_error(rc, err, out, "disk full (no space left on device: 4096 bytes free, a snapshot needs up to",
+                      f"while writing the snapshot at t = 0.5 s to '{out}/snapshots.h5'")
+    from warpflow.snapshots import read_snapshots
+
+    assert len(read_snapshots(out / "snapshots.h5")) == 1  # the t = 0 snapshot, intact
 
 
 def test_device_that_is_not_there(tmp_path, dem, capsys):

@@ -316,7 +316,7 @@ class Checkpointer:
         if sim.time >= self.end_time - time_tolerance(self.end_time):
             return  # the run ends with this step: its outputs follow at once
         sim.check_finite()
-        self.write_state(sim.checkpoint_state(), sim, reason="interval", snapshot_count=self.snapshot_count())
+        self.write_state(sim.checkpoint_state(), sim, reason="periodic", snapshot_count=self.snapshot_count())
 
     def write(self, sim, reason: str) -> Path:
         """Checkpoint ``sim`` now (e.g. when it was stopped by a signal)."""
@@ -335,7 +335,11 @@ class Checkpointer:
             "solver": type(sim.solver).__name__, "grid": {"nx": sim.grid.nx, "ny": sim.grid.ny},
             "reason": reason,
         }
-        path = write_checkpoint(checkpoint_path(self.directory, state["step"]), solver, meta, self.scene_text)
+        target = checkpoint_path(self.directory, state["step"])
+        try:
+            path = write_checkpoint(target, solver, meta, self.scene_text)
+        except OSError as exc:  # name the checkpoint, not its temporary file
+            raise OSError(exc.errno, exc.strerror or str(exc), str(target)) from exc
         self.last_step, self.last_path = int(state["step"]), path
         prune_checkpoints(self.directory, self.keep)
         return path

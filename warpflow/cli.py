@@ -1,6 +1,7 @@
 """The ``warpflow`` command line.
 
     warpflow run SCENE.toml -o OUTDIR [--device cpu|cuda] [--precision float32|float64] [--set k=v ...] [--resume]
+    warpflow run --dem DEM --release RELEASE [--model granular|fluid] -o OUTDIR [...]   no scene file
     warpflow demo -o OUTDIR [--resume]   the paper's curved chute (embedded scene), no input files
     warpflow info [SCENE.toml]       versions, devices, kernel cache; a scene's derived numbers
 
@@ -39,8 +40,13 @@ def _parser() -> argparse.ArgumentParser:
         sp.add_argument("--resume", action="store_true",
                         help="continue the unfinished run in OUTDIR from its newest checkpoint")
 
-    run = sub.add_parser("run", help="run a scene file")
-    run.add_argument("scene", help="scene TOML file")
+    run = sub.add_parser("run", help="run a scene file, or a DEM and a release with defaults (--dem)")
+    run.add_argument("scene", nargs="?", default=None, help="scene TOML file (or give --dem and --release)")
+    run.add_argument("--dem", default=None, help="DEM raster: run it without a scene file (warpflow/quick_scene.py)")
+    run.add_argument("--release", default=None,
+                     help="with --dem: release thickness raster, or polygon file (.geojson, .json, .shp)")
+    run.add_argument("--model", choices=("granular", "fluid"), default=None, help="with --dem: physics.model "
+                     "(default granular)")
     common(run)
     demo = sub.add_parser("demo", help="run the embedded default scene (curved chute, paper §3.2)")
     common(demo)
@@ -130,8 +136,13 @@ def _main(args, argv) -> int:
         from .outputs import run_to_directory
         from .scene import default_scene, load_scene
 
-        scene = default_scene() if args.command == "demo" else load_scene(args.scene)
-        if args.overrides:
+        from .quick_scene import describe, scene_for_run_args
+
+        quick = scene_for_run_args(args) if args.command == "run" else None  # --dem DEM --release R
+        if quick is not None:
+            print(describe(quick), flush=True)
+        scene = quick if quick is not None else default_scene() if args.command == "demo" else load_scene(args.scene)
+        if args.overrides and quick is None:
             from .scene import parse_scene
 
             scene = parse_scene(scene.to_dict(), overrides=args.overrides, source=str(scene.source))
@@ -145,15 +156,20 @@ def _main(args, argv) -> int:
         return 128 + exc.signum
     except KeyboardInterrupt as exc:
         signum = getattr(exc, "signum", signal.SIGINT)
-        return _fail(f"interrupted by {signal.Signals(signum).name} before the run could stop after a step; "
-                     f"no new checkpoint was written. If the output directory holds one from earlier, "
-                     f"continue with: {_resume_command(argv)}", status=128 + signum)
+        return _fail(f"interrupted by {signal.Signals(signum).name} at once (a second signal, or one outside the "
+                     "time stepping): no new checkpoint was written and the run is unfinished. If the output "
+                     f"directory holds a checkpoint from earlier, continue with: {_resume_command(argv)}",
+                     status=128 + signum)
     s = summary
     resumed = s["extra"].get("resumed_from")
     print(f"warpflow: {s['steps']} steps to t = {s['simulated_time']:.6g} s in {s['wall_time']:.3g} s "
           f"({s['cell_updates_per_second']:.3g} cell-updates/s, {s['device']}, {s['precision']}); "
           f"mass change {s['relative_mass_change']:.2e}; outputs in {args.output}"
           + (f" (resumed at step {resumed['step']})" if resumed else ""))
+    if s["extra"].get("footprint"):
+        from .maps import footprint_text
+
+        print(f"warpflow: {footprint_text(s['extra']['footprint'])}")
     return 0
 
 

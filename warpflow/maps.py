@@ -217,3 +217,68 @@ def footprint_metrics(depth, terrain_or_grid, threshold: float, release_depth=No
             result["travel_ratio"] = drop / length
             result["travel_angle_deg"] = math.degrees(math.atan2(drop, length))
     return result
+
+
+#: The footprint numbers `footprint_summary` puts into summary.json (extra["footprint"]).
+FOOTPRINT_UNITS = {
+    "threshold": "m", "runout_length": "m", "affected_area": "m^2", "affected_map_area": "m^2",
+    "bounding_box": "m (xmin, ymin, xmax, ymax in the terrain CRS)", "deposit_volume": "m^3",
+    "deposit_area": "m^2", "travel_angle_deg": "degrees", "drop_height": "m", "travel_length": "m",
+}
+
+
+def footprint_summary(max_depth, final_depth, terrain_or_grid, threshold: float, release_depth) -> dict:
+    """The footprint numbers of a run for its summary, from `footprint_metrics`:
+
+    * of the maximum depth over the run (the area the flow reached, depth > ``threshold``):
+      ``runout_length`` (from the release centroid), ``runout_point``, ``release_centroid``,
+      ``affected_area`` (surface), ``affected_map_area``, ``bounding_box`` (of the affected
+      area), ``drop_height``, ``travel_length``, ``travel_angle_deg``;
+    * of the final depth: ``deposit_volume`` (sum of h J dx dy over all cells) and
+      ``deposit_area`` (surface area where the final depth > ``threshold``).
+
+    Depths are normal to the bed; coordinates are in the terrain's CRS; ``units`` lists the units.
+    """
+    reached = footprint_metrics(max_depth, terrain_or_grid, threshold, release_depth=release_depth)
+    deposit = footprint_metrics(final_depth, terrain_or_grid, threshold)
+    out = {key: reached[key] for key in ("threshold", "runout_length", "runout_point", "release_centroid",
+                                         "affected_area", "affected_map_area", "bounding_box", "drop_height",
+                                         "travel_length", "travel_angle_deg")}
+    out["deposit_volume"] = deposit["volume"]
+    out["deposit_area"] = deposit["affected_area"]
+    out["units"] = dict(FOOTPRINT_UNITS)
+    return out
+
+
+def write_solid_fraction_map(outdir, sim) -> list[str]:
+    """``solid_fraction.tif``: the final solid volume fraction of a two-phase run (nodata where dry).
+
+    Written only where the solver carries a solid fraction (``physics.model`` two_phase or full);
+    returns the file names written ([] otherwise)."""
+    if not hasattr(sim.solver, "solid_fraction"):
+        return []
+    try:
+        nu = np.asarray(sim.field("solid_fraction"), dtype=np.float64)
+    except (KeyError, AttributeError, NotImplementedError):
+        return []
+    from .dem.raster import write_map
+
+    wet = np.asarray(sim.field("depth")) > 0.0
+    write_map(Path(outdir) / "solid_fraction.tif", np.where(wet, nu, np.nan), sim.terrain,
+              description="final solid volume fraction nu_s (nodata where dry)", units="1")
+    return ["solid_fraction.tif"]
+
+
+def footprint_text(footprint: dict) -> str:
+    """One line of the numbers of `footprint_summary` (missing ones as "n/a")."""
+    def number(key, scale=1.0, fmt=".4g", unit=""):
+        value = footprint.get(key)
+        return "n/a" if value is None else f"{value * scale:{fmt}}{unit}"
+
+    box = footprint.get("bounding_box")
+    box_text = "n/a" if box is None else "(" + ", ".join(f"{v:.6g}" for v in box) + ")"
+    return (f"runout {number('runout_length', fmt='.5g', unit=' m')}, affected area "
+            f"{number('affected_area', 1e-6, '.4g', ' km^2')}, deposit volume "
+            f"{number('deposit_volume', 1e-6, '.5g', ' Mm^3')}, travel angle "
+            f"{number('travel_angle_deg', fmt='.3g', unit=' deg')}, affected box {box_text} "
+            f"(depth > {footprint.get('threshold', float('nan')):g} m)")

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import errno
 import os
+import shutil
 import sys
 from contextlib import contextmanager, nullcontext
 from pathlib import Path
@@ -32,6 +33,7 @@ from .checkpoint import (Checkpoint, CheckpointError, Checkpointer, CheckpointSc
                          checkpoint_dir, latest_checkpoint, read_checkpoint, remove_checkpoints, stop_on_signals)
 from .scene import Scene, SceneError, parse_scene
 from .schedule import AtEnd, AtTimes, Any, EveryInterval, EveryNSteps
+from .maps import footprint_summary, write_solid_fraction_map
 from .simulation import Simulation, SimulationError, build_release, build_terrain, check_release
 
 SNAPSHOT_STATE_FIELDS = ("depth", "velocity_x", "velocity_y")
@@ -53,12 +55,31 @@ class RunInterrupted(Exception):
 def describe_os_error(exc: OSError, path, doing: str) -> str:
     """One paragraph for a failed write: says "disk full" for ENOSPC, and names the file."""
     text = str(exc)
+    path = getattr(exc, "filename", None) or path
     if getattr(exc, "errno", None) == errno.ENOSPC or "no space left" in text.lower():
-        return (f"disk full (no space left on device) while {doing} '{path}'; free some space or choose "
-                "another directory with -o, then run again (or continue from the last checkpoint with --resume)")
+        detail = exc.strerror if exc.strerror and exc.strerror != os.strerror(errno.ENOSPC) else ""
+        return (f"disk full (no space left on device{': ' + detail if detail else ''}) while {doing} '{path}'; "
+                "free some space or choose another directory with -o, then run again (or continue from the "
+                "last checkpoint with --resume)")
     if getattr(exc, "errno", None) == errno.EDQUOT:
         return f"disk quota exceeded while {doing} '{path}'; free some space or choose another directory with -o"
     return f"cannot write '{path}' while {doing} ({exc.strerror or text}); choose another directory with -o"
+
+
+#: Room kept free beyond a snapshot's own size (HDF5 metadata, the index).
+SPACE_MARGIN = 1 << 20
+
+
+def _require_space(path: Path, nbytes: int) -> None:
+    """Refuse a snapshot the disk cannot hold uncompressed: HDF5 does not survive running out of
+    space (h5py crashes the process in flush, losing the error message), so the check comes first."""
+    need = int(1.1 * nbytes) + SPACE_MARGIN
+    try:
+        free = shutil.disk_usage(path.parent).free
+    except OSError:
+        return
+    if free < need:
+        raise OSError(errno.ENOSPC, f"{free} bytes free, a snapshot needs up to {need}", str(path))
 
 
 @contextmanager
@@ -139,8 +160,9 @@ def _truncate_snapshots(path: Path, count: int) -> None:
                           "run without --resume to start again") from None
 
 
-def _resume_point(out: Path, scene: Scene, sim: Simulation, log) -> Checkpoint:
-    """The newest readable checkpoint in ``out``, checked against this run."""
+def _resume_point(out: Path, scene: Scene, precision: str, device: str, log) -> Checkpoint:
+    """The newest readable checkpoint in ``out``, checked against this run's scene, precision
+    and device (before any kernel is built)."""
     directory = checkpoint_dir(out)
     ckpt = latest_checkpoint(directory, warn=lambda m: log(f"warpflow: warning: {m}", file=sys.stderr))
     if ckpt is None:
@@ -150,16 +172,9 @@ def _resume_point(out: Path, scene: Scene, sim: Simulation, log) -> Checkpoint:
             "seconds); run without --resume to start again"
         )
     where = f"checkpoint '{ckpt.path}'"
-    if ckpt.meta.get("precision") != sim.precision:
-        raise CheckpointError(f"{where} was written in {ckpt.meta.get('precision')} but this run is in {sim.precision}; "
+    if ckpt.meta.get("precision") != precision:
+        raise CheckpointError(f"{where} was written in {ckpt.meta.get('precision')} but this run is in {precision}; "
                               "allowed: the same numerics.precision (or --precision) as the interrupted run")
-    fresh = sim.solver.checkpoint()
-    for key, a in fresh.items():
-        b = ckpt.solver.get(key)
-        if b is None or b.shape != a.shape or b.dtype != a.dtype:
-            got = "missing" if b is None else f"{b.dtype}{list(b.shape)}"
-            raise CheckpointError(f"{where} holds solver array {key!r} as {got}, this scene needs {a.dtype}{list(a.shape)}; "
-                                  "allowed: the terrain, model, integrator and precision of the interrupted run")
     try:
         before = parse_scene(ckpt.scene_text, source=str(ckpt.path)).to_dict()
     except SceneError as exc:
@@ -172,15 +187,26 @@ def _resume_point(out: Path, scene: Scene, sim: Simulation, log) -> Checkpoint:
     if fatal:
         listed = "; ".join(f"{k} = {new!r} (was {old!r})" for k, old, new in fatal)
         raise CheckpointError(f"{where} was written by a different scene: {listed}; allowed: resume with the "
-                              f"same terrain and {', '.join(RESUME_FIXED_KEYS)} (other keys may change)")
+                              f"same [terrain] and {', '.join(RESUME_FIXED_KEYS)} (other keys may change)")
     if changed:
         listed = "; ".join(f"{k} = {new!r} (was {old!r})" for k, old, new in changed)
         log(f"warpflow: warning: resuming with a changed scene: {listed}", file=sys.stderr)
-    device = ckpt.meta.get("device")
-    if device and device != sim.device:
-        log(f"warpflow: warning: {where} was written on {device}, resumed on {sim.device}: the continuation is "
+    written_on = ckpt.meta.get("device")
+    if written_on and written_on != device:
+        log(f"warpflow: warning: {where} was written on {written_on}, resumed on {device}: the continuation is "
             "not bitwise identical to an uninterrupted run", file=sys.stderr)
     return ckpt
+
+
+def _check_solver_arrays(ckpt: Checkpoint, sim: Simulation) -> None:
+    """Every array the solver's checkpoint() has, with the same shape and dtype."""
+    for key, a in sim.solver.checkpoint().items():
+        b = ckpt.solver.get(key)
+        if b is None or b.shape != a.shape or b.dtype != a.dtype:
+            got = "missing" if b is None else f"{b.dtype}{list(b.shape)}"
+            raise CheckpointError(f"checkpoint '{ckpt.path}' holds solver array {key!r} as {got}, this run needs "
+                                  f"{a.dtype}{list(a.shape)}; allowed: the terrain, model, integrator and precision "
+                                  "of the interrupted run")
 
 
 #: Scene keys that must not change between a run and its resumption (besides all of [terrain]).
@@ -205,9 +231,14 @@ def run_to_directory(scene: Scene, outdir, *, device: str = "cpu", precision: st
     release_depth = build_release(scene, terrain)
     check_release(scene, terrain, release_depth)
     out = prepare_output_dir(outdir, resume=resume, log=log)
+    with _writing(out / "scene.toml", "writing"):  # the complete scene of this run, every key
+        (out / "scene.toml").write_text(scene.to_toml(), encoding="utf-8")
+    precision = str(precision or scene.numerics.precision)
+    restart = _resume_point(out, scene, precision, device, log) if resume else None
     sim = Simulation(scene, device=device, precision=precision, terrain=terrain, release_depth=release_depth)
     sim.solver.track_maxima(scene.output.arrival_threshold)
-    restart = _resume_point(out, scene, sim, log) if resume else None
+    if restart is not None:
+        _check_solver_arrays(restart, sim)
     fields = _snapshot_fields(scene)
     snapshot_path = out / "snapshots.h5"
     writer = None
@@ -218,6 +249,7 @@ def run_to_directory(scene: Scene, outdir, *, device: str = "cpu", precision: st
                                   "run without --resume to start again")
             _truncate_snapshots(snapshot_path, restart.snapshot_count)
         with _writing(snapshot_path, "opening the snapshot file"):
+            _require_space(snapshot_path, terrain.z.nbytes)
             writer = SnapshotWriter(snapshot_path, sim.grid, scene_text=scene.to_toml(), crs=terrain.crs,
                                     transform=terrain.metadata.get("transform"), fields=fields,
                                     compression=scene.output.compression,
@@ -229,7 +261,9 @@ def run_to_directory(scene: Scene, outdir, *, device: str = "cpu", precision: st
 
         def write_snapshot(s: Simulation):
             with _writing(snapshot_path, f"writing the snapshot at t = {s.time:.6g} s to"):
-                writer.write(s.time, s.step, s.fields(fields))
+                arrays = s.fields(fields)
+                _require_space(snapshot_path, sum(a.nbytes for a in arrays.values()))
+                writer.write(s.time, s.step, arrays)
 
         sim.add_callback(write_snapshot, output_schedule(scene), name="snapshots")
 
@@ -244,7 +278,7 @@ def run_to_directory(scene: Scene, outdir, *, device: str = "cpu", precision: st
                                 snapshot_count=snapshot_count, end_time=scene.run.end_time, device=device)
 
     def write_checkpoint_(s: Simulation):
-        with _writing(checkpointer.directory, "writing a checkpoint into"):
+        with _writing(checkpointer.directory, "writing the checkpoint"):
             checkpointer(s)
 
     sim.add_callback(write_checkpoint_, CheckpointSchedule(scene.run.checkpoint_interval,
@@ -272,10 +306,13 @@ def run_to_directory(scene: Scene, outdir, *, device: str = "cpu", precision: st
     maxima = sim.solver.maxima()
     if received and stats.stop_reason.startswith("interrupted"):
         signum = received[0]
-        with _writing(checkpointer.directory, "writing the checkpoint of the interrupted run into"):
+        try:  # a checkpoint is always a good state
+            sim.check_finite()
+        except SimulationError as exc:
+            raise SimulationError(f"{exc}. {_save_last_good(sim, last_good, checkpointer)}") from None
+        with _writing(checkpointer.directory, "writing the checkpoint of the interrupted run"):
             path = checkpointer.write(sim, reason=stats.stop_reason)
-        with _writing(out, "writing the maps so far into"):
-            maps = write_maps(out, scene, sim, final_depth, maxima, log=log)
+        maps = write_maps(out, scene, sim, final_depth, maxima, log=log)
         raise RunInterrupted(
             f"{stats.stop_reason} at t = {sim.time:.6g} s (step {sim.step} of the run, end time "
             f"{scene.run.end_time:g} s): checkpoint written to '{path}'"
@@ -283,8 +320,7 @@ def run_to_directory(scene: Scene, outdir, *, device: str = "cpu", precision: st
             + "; the run is unfinished (no summary.json)",
             signum=signum, checkpoint=path, time=sim.time, step=sim.step)
 
-    with _writing(out, "writing the hazard maps into"):
-        maps_written = write_maps(out, scene, sim, final_depth, maxima, log=log)
+    maps_written = write_maps(out, scene, sim, final_depth, maxima, log=log)
     wall_time = sim.wall_time
     summary = RunSummary(
         released_volume=sim.released_volume,
@@ -304,9 +340,11 @@ def run_to_directory(scene: Scene, outdir, *, device: str = "cpu", precision: st
             "stop_reason": stats.stop_reason,
             "max_depth": float(final_depth.max(initial=0.0)),
             "negative_depth_clips": sim.solver.negative_depth_events()[0],
-            "outputs": ["snapshots.h5"] * bool(writer) + maps_written,
+            "outputs": ["scene.toml"] + ["snapshots.h5"] * bool(writer) + maps_written,
             "grid": {"nx": sim.grid.nx, "ny": sim.grid.ny, "dx": sim.grid.dx, "dy": sim.grid.dy},
             "resumed_from": resumed_from,
+            "footprint": footprint_summary(maxima["max_depth"], final_depth, sim.terrain,
+                                           scene.output.arrival_threshold, release_depth),
         },
     )
     with _writing(out / "summary.json", "writing"):
@@ -332,9 +370,9 @@ def _save_last_good(sim: Simulation, last_good: LastGoodState, checkpointer: Che
         t = read_checkpoint(path).time
     else:
         return "No good state could be saved"
-    return (f"The last good state (t = {t:.6g} s, step {step}) is saved in '{path}': change the scene (e.g. a "
-            "smaller numerics.cfl or more terrain.smoothing_passes) and continue from it with --resume, or "
-            "inspect it with warpflow.checkpoint.read_checkpoint")
+    return (f"The last good state (t = {t:.6g} s, step {step}) is saved in '{path}': continue from it with "
+            "--resume after changing the numerics (e.g. a smaller numerics.cfl; a changed [terrain], such as more "
+            "terrain.smoothing_passes, needs a fresh run), or inspect it with warpflow.checkpoint.read_checkpoint")
 
 
 def write_maps(out: Path, scene: Scene, sim: Simulation, final_depth, maxima, log=print) -> list[str]:
@@ -354,16 +392,21 @@ def write_maps(out: Path, scene: Scene, sim: Simulation, final_depth, maxima, lo
     }
     for name, (array, description, units) in arrays.items():
         if name in wanted:
-            write_map(out / f"{name}.tif", np.asarray(array, dtype=np.float64), sim.terrain,
-                      description=description, units=units, tags={"depth_direction": "normal"})
+            with _writing(out / f"{name}.tif", "writing the map"):
+                write_map(out / f"{name}.tif", np.asarray(array, dtype=np.float64), sim.terrain,
+                          description=description, units=units, tags={"depth_direction": "normal"})
             written.append(f"{name}.tif")
+    with _writing(out / "solid_fraction.tif", "writing the map"):  # two-phase runs only
+        written += write_solid_fraction_map(out, sim)
     if "deposit_png" in wanted:
         try:
             from .render import render_deposit, rendering_available
 
             ok, reason = rendering_available()
             if ok:
-                render_deposit(out / "deposit.png", sim.terrain, final_depth, title=f"deposit at t = {sim.time:.3g} s")
+                with _writing(out / "deposit.png", "rendering"):
+                    render_deposit(out / "deposit.png", sim.terrain, final_depth,
+                                   title=f"deposit at t = {sim.time:.3g} s")
                 written.append("deposit.png")
             else:
                 log(f"warpflow: deposit.png skipped: {reason}", file=sys.stderr)

@@ -165,6 +165,7 @@ class ReleaseKind(enum.StrEnum):
     PARABOLOID = "paraboloid"
     CYLINDER = "cylinder"
     RASTER = "raster"
+    POLYGON = "polygon"
     CHUTE_CAP = "chute_cap"
     NONE = "none"
 
@@ -485,8 +486,8 @@ class ReleaseConfig(_Section):
 
     kind: ReleaseKind = _param(
         ReleaseKind.CHUTE_CAP,
-        "initial mass: paraboloid/cylinder at (x, y), a thickness raster, the chute's "
-        "parabolic cap (MODEL §6.1), or none",
+        "initial mass: paraboloid/cylinder at (x, y), a thickness raster, a polygon (GeoJSON or "
+        "shapefile) of uniform height or volume, the chute's parabolic cap (MODEL §6.1), or none",
     )
     x: float = _param(
         0.8,
@@ -501,14 +502,15 @@ class ReleaseConfig(_Section):
     radius_y: float = _param(0.0, "semi-axis in y; 0 = radius_x", unit="m", range=_non_negative())
     height: float = _param(
         0.261081,
-        "thickness at the centre (paraboloid, chute_cap) or everywhere (cylinder)",
+        "thickness at the centre (paraboloid, chute_cap) or everywhere (cylinder, polygon)",
         unit="m",
         symbol="h_0",
         range=_positive(),
     )
     path: str = _param(
         "",
-        'raster of the initial thickness for kind = "raster"; stored as an absolute path',
+        'raster of the initial thickness for kind = "raster", polygon file (.geojson, .json, .shp) '
+        'for kind = "polygon"; stored as an absolute path',
         is_path=True,
     )
     thickness_direction: ThicknessDirection = _param(
@@ -516,7 +518,8 @@ class ReleaseConfig(_Section):
         "height and raster thickness are measured normal to the bed or vertically",
     )
     volume: float = _param(
-        0.0, "release volume; 0 = as given, > 0 rescales the thickness to it", unit="m^3",
+        0.0, "release volume; 0 = as given, > 0 rescales the thickness to it (polygon: a uniform "
+        "thickness of this volume instead of height)", unit="m^3",
         symbol="V", range=_non_negative(),
     )
     solid_fraction: float = _param(
@@ -1013,13 +1016,20 @@ def _crop_ordered(s: Scene) -> None:
         )
 
 
-@_rule('release.kind = "raster" needs release.path.')
+@_rule('release.kind = "raster" or "polygon" needs release.path.')
 def _raster_needs_path(s: Scene) -> None:
     if s.release.kind is ReleaseKind.RASTER and not s.release.path:
         raise SceneError(
             'is empty, but release.kind = "raster" needs a thickness raster',
             key="release.path", value=s.release.path,
             allowed="the path of a raster of initial thickness (m), relative to the scene file",
+        )
+    if s.release.kind is ReleaseKind.POLYGON and not s.release.path:
+        raise SceneError(
+            'is empty, but release.kind = "polygon" needs a polygon file',
+            key="release.path", value=s.release.path,
+            allowed="the path of a GeoJSON (.geojson, .json) or ESRI shapefile (.shp) with the release "
+                    "polygons, relative to the scene file",
         )
 
 

@@ -81,6 +81,13 @@ def build_release(scene: Scene, terrain: dem.Terrain) -> np.ndarray:
 
         return _scaled(read_release_raster(r.path, terrain, thickness_direction=str(r.thickness_direction)),
                        r.volume, terrain)
+    elif kind == "polygon":  # uniform thickness inside the polygons: release.volume if > 0, else height
+        from .dem.raster import read_release_polygon
+
+        if r.volume:
+            return read_release_polygon(r.path, terrain, volume=r.volume)
+        return read_release_polygon(r.path, terrain, thickness=r.height,
+                                    thickness_direction=str(r.thickness_direction))
     elif kind == "none":
         h = np.zeros(grid.shape)
     else:
@@ -111,7 +118,7 @@ def check_release(scene: Scene, terrain: dem.Terrain, depth: np.ndarray) -> None
     if not np.any(np.asarray(depth) > 0):
         if kind == "none":
             asked = 'release.kind = "none" releases nothing'
-        elif kind == "raster":
+        elif kind in ("raster", "polygon"):
             asked = f"release.path = {r.path!r} puts no thickness on the terrain"
         else:
             where = "arc length" if kind == "chute_cap" else "centre"

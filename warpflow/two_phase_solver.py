@@ -117,7 +117,7 @@ class TwoPhaseSolver:
         z = np.asarray(z, dtype=np.float64)
         self.ny, self.nx = z.shape
         self.dx, self.dy = float(dx), float(dy)
-        geometry = bed_geometry(z / L, self.dx / L, self.dy / L)
+        geometry = bed_geometry(z / L, self.dx / L, self.dy / L, boundaries)
         self.zc = geometry["zc"][GHOST:-GHOST, GHOST:-GHOST] * L
         self.c = geometry["c"][GHOST:-GHOST, GHOST:-GHOST]
         self.jacobian = geometry["jacobian"][GHOST:-GHOST, GHOST:-GHOST]
