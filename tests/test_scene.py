@@ -526,5 +526,7 @@ def test_the_example_in_scenes_md_is_a_valid_scene():
     blocks = text.split("```toml\n")[1:]
     assert blocks
     for block in blocks:
-        s = parse_scene(block.split("```")[0], source=str(REPO / "docs" / "example.toml"))
-        assert s.terrain.path == str(REPO / "docs" / "dems" / "valley.tif")
+        toml = block.split("```")[0]
+        s = parse_scene(toml, source=str(REPO / "docs" / "example.toml"))
+        if "[terrain]" in toml:
+            assert s.terrain.path == str(REPO / "docs" / "dems" / "valley.tif")
