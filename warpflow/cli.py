@@ -140,7 +140,7 @@ def _main(args, argv) -> int:
 
         quick = scene_for_run_args(args) if args.command == "run" else None  # --dem DEM --release R
         if quick is not None:
-            print(describe(quick), flush=True)
+            print(describe(quick, args.output), flush=True)
         scene = quick if quick is not None else default_scene() if args.command == "demo" else load_scene(args.scene)
         if args.overrides and quick is None:
             from .scene import parse_scene

@@ -76,10 +76,11 @@ def scene_from_dem(dem: str | os.PathLike[str], release: str | os.PathLike[str] 
     return scene
 
 
-def describe(scene: Scene) -> str:
+def describe(scene: Scene, outdir: str | os.PathLike[str] = "OUTDIR") -> str:
     """What the CLI prints before a quick run: a line and the complete scene TOML."""
-    return ("warpflow: scene built from --dem/--release with these defaults (written to OUTDIR/scene.toml; "
-            "edit it and run `warpflow run OUTDIR/scene.toml` to change any of them):\n" + scene.to_toml())
+    kept = os.path.join(os.fspath(outdir), "scene.toml")
+    return (f"warpflow: scene built from --dem/--release with these defaults (written to {kept}; edit it and "
+            f"run `warpflow run {kept} -o ...` to change any of them):\n" + scene.to_toml())
 
 
 def scene_for_run_args(args) -> Scene | None:
