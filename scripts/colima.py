@@ -1,7 +1,7 @@
 """Volcan de Colima: a paraboloid pile on the 5 m DEM, the large real-terrain run (Hsiaolin stand-in).
 
     python scripts/colima.py [--quick] [-o OUTDIR] [--data DIR] [--model auto|full|granular]
-        [--device cpu|cuda] [--precision float32|float64]
+        [--end-time SECONDS] [--device cpu|cuda] [--precision float32|float64]
 
 Data: ``colima/colima_5m_epsg32613.tif`` from the shared data folder (default ``../shared/data``
 beside the repository, or ``--data``): 900 x 900 cells at 5 m, EPSG:32613. No release is given
@@ -14,7 +14,7 @@ tries `warpflow.simulation.make_solver`), with ``physics.length_scale`` = 30 m (
 as H) and the scene's Table A numbers for the rest (solid fraction 0.5, density ratio 0.4, Eu =
 Eu_b = N_Z = 0, so pore pressure and stress are evolved but do not act back on the flow);
 otherwise dry Coulomb (granular, Savage-Hutter), which the output says. 300 s simulated
-(``--quick``: 2 s), CFL 0.2, open boundaries, written by `warpflow.outputs.run_to_directory`
+(``--quick``: 2 s; ``--end-time`` for another time), CFL 0.2, open boundaries, written by `warpflow.outputs.run_to_directory`
 into OUTDIR: the hazard maps (GeoTIFF), ``solid_fraction.tif`` (two-phase), ``deposit.png``,
 ``scene.toml`` and ``summary.json`` (no snapshots).
 
@@ -83,6 +83,8 @@ def main(argv=None) -> dict:
     ap.add_argument("--data", default=str(DEFAULT_DATA), help="shared data folder holding colima/")
     ap.add_argument("--model", choices=("auto", "full", "granular"), default="auto",
                     help="auto: full if available, else dry Coulomb (granular)")
+    ap.add_argument("--end-time", type=float, default=None,
+                    help=f"simulated seconds (default {END_TIME:g}, --quick {QUICK_END_TIME:g})")
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--precision", choices=("float32", "float64"), default="float32")
     args = ap.parse_args(argv)
@@ -91,7 +93,7 @@ def main(argv=None) -> dict:
     from warpflow.outputs import run_to_directory
 
     dem = dem_file(Path(args.data))
-    end_time = QUICK_END_TIME if args.quick else END_TIME
+    end_time = args.end_time or (QUICK_END_TIME if args.quick else END_TIME)
     model, note = args.model, ""
     if model == "auto":
         ok, why = full_model_available(args.device, args.precision)
