@@ -29,18 +29,18 @@ import math
 import os
 import re
 import signal
-import tempfile
 import threading
 import time as _time
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any, BinaryIO, Callable, Iterator
+from typing import Any, Callable, Iterator
 
 import numpy as np
 
 from .schedule import Schedule, time_tolerance
+from .summary import write_atomic
 
 __all__ = [
     "FORMAT",
@@ -84,43 +84,6 @@ def checkpoint_dir(outdir: str | os.PathLike) -> Path:
 
 def checkpoint_path(directory: str | os.PathLike, step: int) -> Path:
     return Path(directory) / f"ckpt_{int(step):06d}.npz"
-
-
-def _fsync_directory(directory: Path) -> None:
-    try:
-        fd = os.open(directory, os.O_RDONLY)
-    except OSError:  # not possible on every platform
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
-
-
-def write_atomic(path: str | os.PathLike, write: Callable[[BinaryIO], None]) -> Path:
-    """Call ``write(file)`` on a temporary file next to ``path``, fsync it and rename it to
-    ``path``: readers see the old file or the complete new one, never a part."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        umask = os.umask(0)  # mkstemp makes the file 0600; give it what a plain open() would
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-    _fsync_directory(path.parent)
-    return path
 
 
 def write_checkpoint(path: str | os.PathLike, solver_state: dict[str, np.ndarray], meta: dict[str, Any],
