@@ -171,7 +171,19 @@ def _build(opt: SinglePhaseOptions):
         # (summed in mirror-symmetric pairs, so a mirrored DEM makes the same decision)
         scale = (wp.abs(dminus_0) + wp.abs(dplus_0)) + (wp.abs(dplus_m) + wp.abs(dminus_p)) + wp.abs(w0)
         flat = wp.abs(slope) <= real(1.0e-5) * (scale + p.desing_depth)
-        if not flat:
+        # a layer thinner than the bed's rise across the cell reconstructs its thickness c h
+        # instead of w: from w, its face depths would be the difference of two limited slopes
+        # (surface and bed) metres apart, i.e. set by the DEM's curvature rather than by h, and a
+        # thin layer on a steep groove could put its mass on the uphill face and keep it there
+        # while its velocity grows (Colima: 0.1 m cells at 100-500 m/s).  Thickness slopes keep
+        # both face depths in [0, 2h] by themselves (the limiters' bound), so no correction
+        relief = wp.abs(dplus_0 - dminus_0)
+        thin = (not flat) and w0 < relief
+        if thin:
+            thick = limited(w0 - c_m * h_m, c_p * h_p - w0)
+            w_minus = dminus_0 + (w0 - real(0.5) * thick)
+            w_plus = dplus_0 + (w0 + real(0.5) * thick)
+        elif not flat:
             # KP 2007 positivity correction: keep the mean (the bed offsets of the two faces sum
             # to zero, corner-based bed) and move the surface to the bed where it dips below it,
             # so both face depths lie in [0, 2h].  A lake keeps its flat surface and is exact at
@@ -667,6 +679,29 @@ def _build(opt: SinglePhaseOptions):
             if speed_new > bound:
                 mx_new = mx_new * (bound / speed_new)
                 my_new = my_new * (bound / speed_new)
+        if wet:
+            # a lake margin (BUG-7): only the flat-surface exemption of the reconstruction gives
+            # a cell a face depth beyond twice its own depth (otherwise the two face depths of a
+            # direction average to h), and there the cell is partially wet: its surface is the
+            # lake's, to the flatness tolerance, so it is at rest along that direction.  Its
+            # pressure-gravity force acts through the face depth on a much smaller mass, a
+            # mode far stiffer than the CFL step resolves, so its velocity along that direction
+            # is kept at zero instead of being integrated (the lake's own cells carry the motion)
+            # A trapped cell (both faces of a direction out of reach: a puddle in a pit or a
+            # groove of the DEM) cannot move its mass along that direction either; a velocity
+            # it kept there would be driven by the curvature term alone, which acts on h, not on
+            # the face depths, and grows without bound while the cell stays put (Colima: 0.1 m
+            # puddles reaching 125 m/s in 38 s at constant depth)
+            east = fx[4, jj, ii + 1]
+            west = fx[6, jj, ii]
+            north = fy[4, jj + 1, ii]
+            south = fy[6, jj, ii]
+            margin_x = wp.max(east, west) > real(2.01) * h0
+            margin_y = wp.max(north, south) > real(2.01) * h0
+            if margin_x or (east == real(0.0) and west == real(0.0)):
+                mx_new = real(0.0)
+            if margin_y or (north == real(0.0) and south == real(0.0)):
+                my_new = real(0.0)
         if q_new < p.dry_depth * jac0:
             mx_new = real(0.0)
             my_new = real(0.0)

@@ -625,7 +625,14 @@ def _build(opt: TwoPhaseOptions):
         w_plus = w0 + real(0.5) * slope
         # flat to within the round-off of the terms whose cancellation makes a lake flat
         scale = (wp.abs(dminus_0) + wp.abs(dplus_0)) + (wp.abs(dplus_m) + wp.abs(dminus_p)) + wp.abs(w0)
-        if wp.abs(slope) > real(1.0e-5) * (scale + p.desing_depth):
+        flat = wp.abs(slope) <= real(1.0e-5) * (scale + p.desing_depth)
+        if (not flat) and w0 < wp.abs(dplus_0 - dminus_0):
+            # thinner than the bed's rise across the cell: reconstruct the thickness c h, not w
+            # (single_phase.reconstruct: face depths in [0, 2h], set by h and not by the DEM)
+            thick = limited(w0 - cm[C_C] * cm[C_H], cp[C_C] * cp[C_H] - w0)
+            w_minus = dminus_0 + (w0 - real(0.5) * thick)
+            w_plus = dplus_0 + (w0 + real(0.5) * thick)
+        elif not flat:
             if w_minus < dminus_0:
                 w_minus = dminus_0
                 w_plus = real(2.0) * w0 - dminus_0
@@ -639,7 +646,8 @@ def _build(opt: TwoPhaseOptions):
             d_side = dplus_0
         h = (w_side - d_side) / c0[C_C]
         bed = d_side
-        if c0[C_H] <= real(0.0):
+        if c0[C_H] <= p.dry_depth:
+            # a dry cell (a film at most) has no face depths of its own (BUG-6, single_phase)
             h = real(0.0)
         if h <= real(0.0):
             h = real(0.0)
@@ -663,11 +671,12 @@ def _build(opt: TwoPhaseOptions):
 
     @wp.func(module=module)
     def dry_neighbour_clip(h_face: real, bed_face: real, c_own: real, d_own: real, d_other: real,
-                           h_other: real, p: Params):
-        """Depth and effective bed offset of a face state next to a dry cell (single_phase.py)."""
+                           h_other: real, c_other: real, p: Params):
+        """Depth and effective bed offset of a face state next to a dry cell (single_phase.py):
+        the obstacle is the dry cell's surface, bed plus the film it may hold (BUG-6)."""
         if h_other > p.dry_depth:
             return h_face, bed_face
-        rise = wp.max(real(0.0), -d_other)
+        rise = wp.max(real(0.0), c_other * h_other - d_other)
         level = c_own * h_face
         if level > rise:
             return (level - rise) / c_own, bed_face + rise
@@ -712,8 +721,8 @@ def _build(opt: TwoPhaseOptions):
         out = vecF()
         sl = side_state(c0, c1, c2, dp[0], dm[1], dp[1], dm[2], real(1.0), p)
         sr = side_state(c1, c2, c3, dp[1], dm[2], dp[2], dm[3], real(-1.0), p)
-        hl, bl = dry_neighbour_clip(sl[S_H], sl[S_BED], c1[C_C], dp[1], dm[2], c2[C_H], p)
-        hr, br = dry_neighbour_clip(sr[S_H], sr[S_BED], c2[C_C], dm[2], dp[1], c1[C_H], p)
+        hl, bl = dry_neighbour_clip(sl[S_H], sl[S_BED], c1[C_C], dp[1], dm[2], c2[C_H], c2[C_C], p)
+        hr, br = dry_neighbour_clip(sr[S_H], sr[S_BED], c2[C_C], dm[2], dp[1], c1[C_H], c1[C_C], p)
         if hl == real(0.0):
             sl[S_VSN] = real(0.0)
             sl[S_VST] = real(0.0)
@@ -1219,6 +1228,21 @@ def _build(opt: TwoPhaseOptions):
             qf_new = real(0.0)
         dry_mass = p.dry_depth * jac0
         thin_mass = p.desing_depth * jac0
+        if wet:
+            # a lake margin (single_phase.update, BUG-7): a face depth beyond twice the cell's own
+            # depth exists only under the flat-surface exemption of a partially wet cell; both
+            # phases are kept at rest along that direction (too stiff for the explicit step)
+            # and a trapped cell (both faces of a direction out of reach) keeps no velocity there
+            east = fx[K_HL, jj, ii + 1]
+            west = fx[K_HR, jj, ii]
+            north = fy[K_HL, jj + 1, ii]
+            south = fy[K_HR, jj, ii]
+            if wp.max(east, west) > real(2.01) * h0 or (east == real(0.0) and west == real(0.0)):
+                msx_new = real(0.0)
+                mfx_new = real(0.0)
+            if wp.max(north, south) > real(2.01) * h0 or (north == real(0.0) and south == real(0.0)):
+                msy_new = real(0.0)
+                mfy_new = real(0.0)
         if qs_new < dry_mass:
             msx_new = real(0.0)
             msy_new = real(0.0)

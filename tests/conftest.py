@@ -48,13 +48,7 @@ WALLS_ALL = Boundaries(west=True, east=True, south=True, north=True)
 # of the 1 m depth scale.
 ANALYTIC_NUMERICS = dict(cfl=0.2, dry_depth=1e-6, desingularisation_depth=1e-5)
 
-KNOWN_BUGS = {
-    "BUG-7": "BUG-7 a lake whose shoreline cell is thin but wet (dry depth < h < about "
-             "2 g tan^2(slope) dt^2) is unstable: the flat-lake reconstruction gives that cell a "
-             "face depth of dx tan(slope) / 2 whatever its own depth, too stiff for the explicit "
-             "step; on a 5 deg plane h = 1e-4 m reaches 0.35 m/s in 100 steps, float64 too "
-             "(docs/VERIFICATION.md)",
-}
+KNOWN_BUGS: dict[str, str] = {}  # none open: BUG-7 fixed (docs/VERIFICATION.md)
 
 
 def known_bug(*ids: str):

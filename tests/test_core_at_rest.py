@@ -15,7 +15,7 @@ import pytest
 
 from warpflow import dem
 
-from conftest import (PRECISIONS, WALLS_ALL, known_bug, make_solver, read_esri_ascii, record,
+from conftest import (PRECISIONS, WALLS_ALL, make_solver, read_esri_ascii, record,
                       run_steps, strip)
 
 STEPS = 1000
@@ -92,14 +92,13 @@ def test_lake_with_a_film_in_its_shoreline_cell_stays_at_rest(precision):
                    ROUND_OFF[precision])
 
 
-@pytest.mark.parametrize("shoreline_depth", [
-    1e-2,
-    pytest.param(1e-4, marks=known_bug("BUG-7")),
-])
+@pytest.mark.parametrize("shoreline_depth", [1e-2, 5e-4, 1e-4, 2e-5, 5e-6])
 def test_lake_with_a_thin_wet_shoreline_cell_stays_at_rest(shoreline_depth):
     """The plane lake with its level ``shoreline_depth`` above the shoreline cell's bed (float64):
     a wet shoreline cell keeps the flat lake surface up to its faces, so its face depth towards
-    the lake is dx tan(5 deg) / 2 = 4.4 cm whatever its own depth. Thin ones are stiff (BUG-7)."""
+    the lake is dx tan(5 deg) / 2 = 4.4 cm whatever its own depth: thin ones were stiff beyond
+    what the explicit step resolves (BUG-7, 0.40 m/s at 1e-4 m) until the margin rule kept their
+    velocity across the shoreline at zero."""
     terrain = dem.inclined_plane(40, 5, 1.0, slope_deg=5.0)
     solver = make_solver(terrain.z, 1.0, boundaries=WALLS_ALL, **NUMERICS)
     solver.set_state(solver.lake_at_rest(float(terrain.z[0, 20]) + shoreline_depth))
