@@ -1418,6 +1418,16 @@ def _build(opt: TwoPhaseOptions):
             if wall == 1:
                 sign = wall_sign(f, 1)
             state[f, j, ig] = sign * state[f, j, isrc] * ratio
+        if wall == 0:
+            # open = outflow (single_phase.fill_ghosts_x): the ghost never pushes mass inwards
+            for f in range(2):
+                m = F_MSX
+                if f == 1:
+                    m = F_MFX
+                if side == 0:
+                    state[m, j, ig] = wp.min(state[m, j, ig], real(0.0))
+                else:
+                    state[m, j, ig] = wp.max(state[m, j, ig], real(0.0))
         static_flags[j, ig] = static_flags[j, isrc]
 
     @wp.kernel(module=module)
@@ -1446,6 +1456,15 @@ def _build(opt: TwoPhaseOptions):
             if wall == 1:
                 sign = wall_sign(f, 0)
             state[f, jg, i] = sign * state[f, jsrc, i] * ratio
+        if wall == 0:
+            for f in range(2):
+                m = F_MSY
+                if f == 1:
+                    m = F_MFY
+                if side == 0:
+                    state[m, jg, i] = wp.min(state[m, jg, i], real(0.0))
+                else:
+                    state[m, jg, i] = wp.max(state[m, jg, i], real(0.0))
         static_flags[jg, i] = static_flags[jsrc, i]
 
     probe_hypoplastic = None

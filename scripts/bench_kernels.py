@@ -47,6 +47,41 @@ def bytes_per_cell_step(precision: str, stages: int = 2) -> int:
     return stages * (face + drain + update)
 
 
+def two_phase_bytes_per_cell_step(precision: str, fields: int, faces: int, stages: int = 2) -> int:
+    """The same minimal-traffic count for the two-phase kernels (``fields`` state components,
+    ``faces`` components per face): face_x/face_y read the state, the static flag and 4 geometry
+    arrays and write their faces; drain reads both phase masses and 2 x 2 mass components and
+    writes 2 factors; update reads state, base state, 2 x faces, 2 factors x 5 cells and 5
+    geometry arrays and writes the state and the static flag."""
+    r = 8 if precision == "float64" else 4
+    i = 4
+    face = 2 * ((fields + 4) * r + i + faces * r)
+    drain = (2 + 4) * r + 2 * r
+    update = (2 * fields + 2 * faces + 10 + 5) * r + i + fields * r + i
+    return stages * (face + drain + update)
+
+
+def make_full_solver(n: int, precision: str, device: str):
+    """The full model (two-phase + pore pressure + hypoplasticity) on the same pile and plane."""
+    from warpflow.scene import parse_scene
+    from warpflow.simulation import Simulation
+
+    dx = 1.0
+    terrain = dem.inclined_plane(n, n, dx, slope_deg=5.0)
+    X, Y = terrain.grid.meshgrid()
+    c = (n - 1) * dx / 2
+    h = 2.0 * np.maximum(0.0, 1.0 - ((X - c) ** 2 + (Y - c) ** 2) / (0.45 * n * dx) ** 2) + 0.01
+    scene = parse_scene({
+        "terrain": {"kind": "flat", "nx": 3, "ny": 3, "dx": 1.0}, "release": {"kind": "none"},
+        "physics": {"model": "full", "basal_friction_angle": 20.0, "length_scale": 1.0},
+        "numerics": {"precision": precision, "cfl": 0.2, "dry_tolerance": 1e-4, "active_region": False,
+                     "boundary_west": "wall", "boundary_east": "wall", "boundary_south": "wall",
+                     "boundary_north": "wall"},
+        "run": {"end_time": 1e30}, "output": {"times": [], "snapshots": False},
+    })
+    return Simulation(scene, device=device, terrain=terrain, release_depth=h).solver
+
+
 def make_solver(n: int, model: str, precision: str, device: str, threads: int):
     dx = 1.0
     terrain = dem.inclined_plane(n, n, dx, slope_deg=5.0)
@@ -98,12 +133,23 @@ def main(argv=None) -> list[dict]:
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--sizes", type=int, nargs="+", default=None)
     ap.add_argument("--precision", nargs="+", default=["float32", "float64"])
-    ap.add_argument("--models", nargs="+", default=["granular", "fluid"])
+    ap.add_argument("--models", nargs="+", default=["granular", "fluid", "full"],
+                    help="granular (dry Coulomb), fluid, full (two-phase + pore pressure + hypoplasticity)")
     ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--quick", action="store_true", help="tiny grids and few steps (a smoke test)")
     ap.add_argument("--csv", default=None)
-    ap.add_argument("--plot", default=None)
+    ap.add_argument("--plot", default=None, help="PNG of cell-updates/s against cells (PyVista, off-screen)")
+    ap.add_argument("--plot-from", nargs="+", default=None, metavar="CSV",
+                    help="only plot these CSVs (e.g. a CPU and a GPU run) into --plot")
     args = ap.parse_args(argv)
+    if args.plot_from:
+        rows = []
+        for path in args.plot_from:
+            with open(path, newline="") as f:
+                rows += [{**r, "cells": int(r["cells"]), "threads": int(r["threads"]),
+                          "cell_updates_per_second": float(r["cell_updates_per_second"])} for r in csv.DictReader(f)]
+        plot(rows, args.plot)
+        return rows
     cuda = args.device.startswith("cuda")
     sizes = args.sizes or ([32, 64] if args.quick else ([128, 256, 512, 1024, 2048, 4096] if cuda
                                                         else [128, 256, 512, 1024]))
@@ -117,11 +163,16 @@ def main(argv=None) -> list[dict]:
         for precision in args.precision:
             for n in sizes:
                 for thr in threads:
-                    s = make_solver(n, model, precision, args.device, thr)
+                    if model == "full":
+                        s = make_full_solver(n, precision, args.device)
+                        per_cell = two_phase_bytes_per_cell_step(precision, len(s.FIELDS), s.faces_x.shape[0])
+                    else:
+                        s = make_solver(n, model, precision, args.device, thr)
+                        per_cell = bytes_per_cell_step(precision)
                     steps = 3 if args.quick else max(5, min(200, int(2e8 / (n * n * 50))))
                     per_step = time_steps(s, steps, 2 if args.quick else 5)
                     rate = n * n / per_step
-                    traffic = bytes_per_cell_step(precision) * n * n / per_step
+                    traffic = per_cell * n * n / per_step
                     row = dict(device=args.device, model=model, precision=precision, n=n, cells=n * n,
                                threads=thr, seconds_per_step=per_step, cell_updates_per_second=rate,
                                bytes_per_second=traffic, fraction_of_copy=traffic / bandwidth if cuda else None)
@@ -142,26 +193,33 @@ def main(argv=None) -> list[dict]:
 
 
 def plot(rows, path):
-    try:
-        import matplotlib
+    """Cell-updates per second against cells, log-log, one line per device/model/precision/threads
+    (PyVista's 2-D chart, off-screen; skipped with a message where it cannot render)."""
+    from warpflow.render import rendering_available
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:
-        print("matplotlib not installed: no plot", file=sys.stderr)
+    ok, why = rendering_available()
+    if not ok:
+        print(f"no plot: {why}", file=sys.stderr)
         return
-    fig, ax = plt.subplots(figsize=(7, 4.5))
+    import pyvista as pv
+
+    chart = pv.Chart2D(x_label="log10 cells", y_label="log10 cell-updates per second")
+    colours = ["tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink",
+               "tab:gray", "tab:olive", "tab:cyan"]
     keys = sorted({(r["device"], r["model"], r["precision"], r["threads"]) for r in rows})
-    for key in keys:
-        sel = [r for r in rows if (r["device"], r["model"], r["precision"], r["threads"]) == key]
-        ax.loglog([r["cells"] for r in sel], [r["cell_updates_per_second"] for r in sel], "o-",
-                  label=f"{key[0]} {key[1]} {key[2]} x{key[3]}")
-    ax.set_xlabel("cells")
-    ax.set_ylabel("cell-updates per second")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    for k, key in enumerate(keys):
+        sel = sorted((r for r in rows if (r["device"], r["model"], r["precision"], r["threads"]) == key),
+                     key=lambda r: r["cells"])
+        x = np.log10([r["cells"] for r in sel])
+        y = np.log10([r["cell_updates_per_second"] for r in sel])
+        label = f"{key[0]} {key[1]} {key[2]}" + (f" x{key[3]}" if not str(key[0]).startswith("cuda") else "")
+        chart.line(x, y, color=colours[k % len(colours)], width=2.0, label=label)
+        chart.scatter(x, y, color=colours[k % len(colours)], size=6)
+    plotter = pv.Plotter(off_screen=True, window_size=(1000, 650))
+    plotter.add_chart(chart)
+    plotter.screenshot(path)
+    plotter.close()
+    print(f"plot -> {path}")
 
 
 if __name__ == "__main__":

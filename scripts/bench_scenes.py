@@ -72,24 +72,51 @@ def scene_for(kind: str, **numerics):
     return base
 
 
-def run_case(name, terrain, depth, end_time, friction, device, precision, cfl=0.2):
+def run_case(name, terrain, depth, end_time, friction, device, precision, cfl=0.2, model="granular",
+             physics=None, active_region=True, maps=None):
+    """One timed run; ``maps`` (a folder) receives ``NAME.npz`` with the final depth, the maxima
+    and the solid fraction, for `scripts/colima.py --maps-from` to write GeoTIFFs and the render
+    where rasterio and PyVista exist (the GPU machine has neither)."""
     data = scene_for(name)
-    data["physics"]["basal_friction_angle"] = friction
-    data["numerics"].update({"cfl": cfl, "precision": precision})
+    data["physics"].update({"basal_friction_angle": friction, "model": model, **(physics or {})})
+    data["numerics"].update({"cfl": cfl, "precision": precision, "active_region": active_region})
     data["run"]["end_time"] = end_time
     scene = parse_scene(data)
     t0 = time.perf_counter()
     sim = Simulation(scene, device=device, terrain=terrain, release_depth=depth)
+    if maps:
+        sim.solver.track_maxima(0.1)
     setup = time.perf_counter() - t0
     stats = sim.run()
     h = sim.field("depth")
-    return _report({
-        "scene": name, "device": device, "precision": precision, "cells": terrain.grid.nx * terrain.grid.ny,
+    row = {
+        "scene": name, "model": model, "active_region": active_region, "device": device,
+        "precision": precision, "cells": terrain.grid.nx * terrain.grid.ny, "simulated_s": sim.time,
         "steps": stats.steps, "wall_s": stats.wall_time, "setup_s": setup,
         "cell_updates_per_s": stats.cell_updates_per_second,
         "mass_change": sim.volume() / sim.released_volume - 1, "max_depth": float(h.max()),
         "released_m3": sim.released_volume,
-    })
+    }
+    if maps:
+        Path(maps).mkdir(parents=True, exist_ok=True)
+        arrays = {"deposit_depth": h, **sim.solver.maxima(), "solid_fraction": sim.field("solid_fraction")}
+        np.savez_compressed(Path(maps) / f"{name}.npz", **{k: np.asarray(v, np.float32) for k, v in arrays.items()},
+                            **{f"meta_{k}": np.asarray(v) for k, v in row.items() if isinstance(v, (int, float))})
+    return _report(row), sim
+
+
+def compare_active_region(name, terrain, depth, end_time, friction, device, precision, model, physics):
+    """The early phase with and without active-region launches: wall times and the largest depth
+    difference (the two must agree bitwise)."""
+    on, sim_on = run_case(name, terrain, depth, end_time, friction, device, precision, model=model,
+                          physics=physics, active_region=True)
+    off, sim_off = run_case(name, terrain, depth, end_time, friction, device, precision, model=model,
+                            physics=physics, active_region=False)
+    diff = float(np.abs(sim_on.field("depth") - sim_off.field("depth")).max())
+    return _report({"scene": f"{name}_active_region", "model": model, "device": device, "simulated_s": end_time,
+                    "wall_active_s": on["wall_s"], "wall_full_s": off["wall_s"],
+                    "speedup": off["wall_s"] / on["wall_s"], "max_depth_difference": diff,
+                    "steps": [on["steps"], off["steps"]]})
 
 
 def _report(row: dict) -> dict:
@@ -106,7 +133,17 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="a few simulated seconds only")
     ap.add_argument("--prepare", default=None, help="write the .npy cache of Colima into this folder")
     ap.add_argument("--json", default=None)
+    ap.add_argument("--model", choices=("auto", "granular", "full"), default="auto",
+                    help="auto: the issue's models (chute, hsiaolin, colima full; frank dry Coulomb)")
+    ap.add_argument("--active-region-check", type=float, default=0.0, metavar="SECONDS",
+                    help="also time colima's first SECONDS with and without active-region launches")
+    ap.add_argument("--maps", default=None, help="folder for NAME.npz map arrays (colima, hsiaolin)")
     args = ap.parse_args(argv)
+
+    def model_for(name):
+        if args.model != "auto":
+            return args.model
+        return "granular" if name == "frank" else "full"
     data = Path(args.data)
     if args.prepare:
         z, meta = colima(data)
@@ -122,10 +159,12 @@ def main(argv=None):
             sc = default_scene()
             if args.quick:
                 sc = sc.replace(**{"run.end_time": 0.1, "output.times": [0.1]})
-            sc = sc.replace(**{"numerics.precision": args.precision, "output.snapshots": False})
+            sc = sc.replace(**{"numerics.precision": args.precision, "output.snapshots": False,
+                               "physics.model": model_for("chute")})
             sim = Simulation(sc, device=args.device)
             st = sim.run()
-            results.append(_report({"scene": "chute", "device": args.device, "precision": args.precision,
+            results.append(_report({"scene": "chute", "model": model_for("chute"), "device": args.device,
+                                    "precision": args.precision, "simulated_s": sim.time,
                             "cells": st.cells, "steps": st.steps, "wall_s": st.wall_time,
                             "cell_updates_per_s": st.cell_updates_per_second,
                             "mass_change": sim.volume() / sim.released_volume - 1}))
@@ -142,7 +181,8 @@ def main(argv=None):
             terrain = dem.Terrain(np.nan_to_num(z, nan=np.nanmax(z)), g)
             m = dem.terrain_metrics(terrain.z, g.dx, g.dy)
             depth = np.nan_to_num(pile, nan=0.0).clip(min=0) * m.c  # vertical -> normal
-            results.append(run_case("frank", terrain, depth, 100.0 * scale, 12.0, args.device, args.precision))
+            results.append(run_case("frank", terrain, depth, 100.0 * scale, 12.0, args.device, args.precision,
+                                    model=model_for("frank"))[0])
         if name in ("colima", "hsiaolin"):
             if not (data / "colima").exists():
                 print(f"skip {name}: {data / 'colima'} not found")
@@ -152,13 +192,21 @@ def main(argv=None):
             g = dem.Grid(z.shape[1], z.shape[0], dx, dx, meta["x0"], meta["y0"])
             if name == "colima":
                 terrain = dem.Terrain(z, g)
-                depth = dem.paraboloid_cap(g, 644956.0, 2157970.0, 55.0, 55.0, 30.0)
-                results.append(run_case("colima", terrain, depth, 300.0 * scale, 27.0, args.device, args.precision))
+                m = dem.terrain_metrics(z, dx, dx)
+                # the pile of scripts/colima.py: 30 m high vertically, converted to normal depth
+                depth = dem.paraboloid_cap(g, 644956.0, 2157970.0, 55.0, 55.0, 30.0) * m.c
+                physics = {"internal_friction_angle": 37.0, "length_scale": 30.0}
+                if args.active_region_check > 0:
+                    results.append(compare_active_region("colima", terrain, depth, args.active_region_check, 27.0,
+                                                         args.device, args.precision, model_for(name), physics))
+                results.append(run_case("colima", terrain, depth, 300.0 * scale, 27.0, args.device, args.precision,
+                                        model=model_for(name), physics=physics, maps=args.maps)[0])
             else:
-                # 3.7 km x 2.2 km: the Colima tile is 4.5 km square; take 740 x 442 cells at 5 m
-                # and average 2 x 2 blocks to 10 m (371 x 222 after trimming)
-                z10 = z[:444, :742].reshape(222, 2, 371, 2).mean(axis=(1, 3))
-                g10 = dem.Grid(371, 222, 10.0, 10.0, g.x0 + 2.5, g.y0 + 2.5)
+                # 3.7 km x 2.2 km: the Colima tile is 4.5 km square; take 742 x 444 cells at 5 m
+                # (rows 456-899, columns 158-899: the northern part, with the summit inside it, not
+                # on its edge) and average 2 x 2 blocks to 10 m (371 x 222)
+                z10 = z[456:900, 158:900].reshape(222, 2, 371, 2).mean(axis=(1, 3))
+                g10 = dem.Grid(371, 222, 10.0, 10.0, g.x0 + 158 * dx + 2.5, g.y0 + 456 * dx + 2.5)
                 terrain = dem.Terrain(z10, g10)
                 m = dem.terrain_metrics(z10, 10.0, 10.0)
                 # release: the highest 57e4 m2 (5700 cells) region's neighbourhood, a cap of 2.4e7 m3
@@ -166,7 +214,10 @@ def main(argv=None):
                 xc, yc = g10.x[ic], g10.y[jc]
                 depth = dem.paraboloid_cap(g10, xc, yc, 426.0, 426.0, 1.0)
                 depth *= 2.4e7 / ((depth * m.jacobian).sum() * 100.0)
-                results.append(run_case("hsiaolin", terrain, depth, 182.0 * scale, 16.0, args.device, args.precision))
+                row, sim = run_case("hsiaolin", terrain, depth, 182.0 * scale, 16.0, args.device, args.precision,
+                                    model=model_for(name), physics={"length_scale": float(depth.max())},
+                                    maps=args.maps)
+                results.append(row)
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=2))
     return results

@@ -62,26 +62,33 @@ def test_drag_relaxes_the_slip_at_the_analytic_rate():
     """Uniform layer, no gradients: d(v_s - v_f)/dt = -c_D (nu_s + nu_f / r)(v_s - v_f) (MODEL §4.2-4.3),
     r nu_s v_s + nu_f v_f conserved. The exchange is implicit on each stage output with the stage's
     share of dt, so the factor per step is (1 + 1/(1 + x))/2 / (1 + x/2), x = lambda dt, exactly;
-    its continuous limit is exp(-lambda t)."""
+    its continuous limit is exp(-lambda t).
+
+    The open boundaries admit outflow only, so the solid's inflow at the west side and the fluid's
+    at the east are cut: the strip is long enough (120 columns) that the middle 16, which are
+    measured, lie outside the numerical domain of dependence of both sides (4 cells per step)
+    for the 12 steps run."""
     nu, alpha, cd = 0.6, 0.4, 5.0
-    s = solver("two_phase", np.zeros((6, 6)), 1.0, drag_coefficient=cd, navier_number=0.0,
+    shape = (6, 120)
+    middle = (slice(None), slice(52, 68))
+    s = solver("two_phase", np.zeros(shape), 1.0, drag_coefficient=cd, navier_number=0.0,
                viscous_number=math.inf, density_ratio=alpha, basal_friction_deg=1e-12)
-    s.set_state(np.full((6, 6), 1.0), 0.3, 0.0, solid_fraction=nu, fluid_velocity_x=-0.2)
+    s.set_state(np.full(shape, 1.0), 0.3, 0.0, solid_fraction=nu, fluid_velocity_x=-0.2)
     lam = cd * (nu + (1 - nu) * alpha)
     r = 1 / alpha
     mix0 = r * nu * 0.3 + (1 - nu) * -0.2
     t, predicted = 0.0, 0.5
     errors = []
-    for _ in range(40):
+    for _ in range(12):
         s.step(1e30)
         dt = s.last_dt
         t += dt
         predicted *= 0.5 * (1 + 1 / (1 + lam * dt)) / (1 + 0.5 * lam * dt)
-        slip = s.solid_velocity()[0] - s.fluid_velocity()[0]
+        slip = (s.solid_velocity()[0] - s.fluid_velocity()[0])[middle]
         assert np.ptp(slip) == 0.0  # uniform: no spurious gradients
         assert slip[2, 2] == pytest.approx(predicted, rel=1e-12)
         errors.append(abs(slip[2, 2] / 0.5 - math.exp(-lam * t)))
-        mix = r * nu * s.solid_velocity()[0][2, 2] + (1 - nu) * s.fluid_velocity()[0][2, 2]
+        mix = r * nu * s.solid_velocity()[0][middle][2, 2] + (1 - nu) * s.fluid_velocity()[0][middle][2, 2]
         assert mix == pytest.approx(mix0, rel=1e-13)
     # first order in lambda dt against the exponential (local error (lambda dt)^2)
     assert max(errors) < 2.0 * lam * dt
@@ -89,13 +96,15 @@ def test_drag_relaxes_the_slip_at_the_analytic_rate():
 
 
 def test_large_drag_does_not_limit_the_step():
-    """dt stays the CFL step for c_D = 1e6 (point-implicit 2x2 exchange) and the phases lock."""
-    s = solver("two_phase", np.zeros((6, 6)), 1.0, drag_coefficient=1e6, navier_number=0.0,
+    """dt stays the CFL step for c_D = 1e6 (point-implicit 2x2 exchange) and the phases lock
+    (measured away from the outflow-only boundaries, which cut each phase's inflow: the middle
+    columns lie outside their domain of dependence for the one step)."""
+    s = solver("two_phase", np.zeros((6, 16)), 1.0, drag_coefficient=1e6, navier_number=0.0,
                viscous_number=math.inf, basal_friction_deg=1e-12)
-    s.set_state(np.full((6, 6), 1.0), 0.3, 0.0, solid_fraction=0.5, fluid_velocity_x=-0.2)
+    s.set_state(np.full((6, 16), 1.0), 0.3, 0.0, solid_fraction=0.5, fluid_velocity_x=-0.2)
     s.step(1e30)
     assert s.last_dt == pytest.approx(0.1 * 1.0 / (0.3 + 1.0), rel=1e-12)
-    slip = s.solid_velocity()[0] - s.fluid_velocity()[0]
+    slip = (s.solid_velocity()[0] - s.fluid_velocity()[0])[:, 6:10]
     assert np.abs(slip).max() < 1e-5  # L-stable: locked within the first step
     assert np.all(np.isfinite(s.interior("msx")))
 
@@ -103,9 +112,12 @@ def test_large_drag_does_not_limit_the_step():
 def test_inclined_plane_acceleration():
     """MODEL §8.1: a uniform thick layer on a plane of angle theta with strong drag accelerates as
     dv_X/dt = a cos(theta), a = [r nu_s (sin theta - tan delta (1 - alpha) cos theta) + nu_f sin theta]
-    / (r nu_s + nu_f)."""
+    / (r nu_s + nu_f).
+
+    The upstream (west) boundary admits no inflow, so a rarefaction enters from it at about
+    v + c (12 m in the 2 s); the velocity is measured downstream of it, in columns 36-43 of 48."""
     theta, delta, alpha, nu = math.radians(35.0), 25.0, 0.4, 0.5
-    nx, dx = 8, 1.0
+    nx, dx = 48, 1.0
     x = np.arange(nx) * dx
     z = np.repeat((-x * math.tan(theta))[None], 5, 0)
     s = solver("two_phase", z, dx, drag_coefficient=1e3, navier_number=0.0, viscous_number=math.inf,
@@ -116,11 +128,11 @@ def test_inclined_plane_acceleration():
          + (1 - nu) * math.sin(theta)) / (r * nu + 1 - nu)
     while s.time < 2.0:
         s.step(2.0)
-    vx = s.velocity()[0]
+    vx = s.velocity()[0][:, 36:44]
     assert np.ptp(vx) < 1e-12 * abs(vx).max()
     assert vx[2, 3] == pytest.approx(a * math.cos(theta) * 2.0, rel=1e-10)
     # strong drag: the phases move together to O(1/c_D)
-    assert abs(s.solid_velocity()[0][2, 3] - s.fluid_velocity()[0][2, 3]) < 1e-3 * vx[2, 3]
+    assert abs(s.solid_velocity()[0][2, 39] - s.fluid_velocity()[0][2, 39]) < 1e-3 * vx[2, 3]
 
 
 # ------------------------------------------------------------------ reductions

@@ -1,0 +1,19 @@
+#!/usr/bin/env bash
+# The GPU measurements of docs/PERFORMANCE.md in one call of the device tool (README of
+# /work/.library/device): Warp from the CUDA-only archive, data from .carry/data (made with
+# `python scripts/bench_scenes.py --prepare .carry/data` plus the Frank Slide .asc files).
+#   carry: [".carry"]; command: bash scripts/gpu_bench.sh
+set -u
+mkdir -p /tmp/site && xz -dc .carry/*.tar.xz | tar -xf - -C /tmp/site
+export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
+[ -f .carry/data/colima/colima_5m_epsg32613.npy.xz ] && xz -dkf .carry/data/colima/colima_5m_epsg32613.npy.xz  # 1.5 MB instead of 3.2 MB in the carry
+OUT=${OUT:-/tmp/out}
+mkdir -p "$OUT"
+nvidia-smi --query-gpu=name,memory.total,clocks.max.memory --format=csv | tee "$OUT/gpu.txt"
+git rev-parse HEAD 2>/dev/null | tee -a "$OUT/gpu.txt"
+python3 scripts/bench_kernels.py --device cuda --models granular full --precision float32 \
+    --csv "$OUT/kernels_f32.csv" 2>&1 | grep -v '^Warp\|^Module' | tee "$OUT/kernels_f32.txt"
+python3 scripts/bench_kernels.py --device cuda --models granular full --precision float64 \
+    --sizes 1024 2048 4096 --csv "$OUT/kernels_f64.csv" 2>&1 | grep -v '^Warp\|^Module' | tee "$OUT/kernels_f64.txt"
+python3 scripts/bench_scenes.py --device cuda --data .carry/data --scenes chute frank hsiaolin colima \
+    --active-region-check 20 --maps "$OUT/maps" --json "$OUT/scenes.json" 2>&1 | grep -v '^Warp\|^Module' | tee "$OUT/scenes.txt"
