@@ -87,7 +87,12 @@ def main(argv=None) -> dict:
                     help=f"simulated seconds (default {END_TIME:g}, --quick {QUICK_END_TIME:g})")
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--precision", choices=("float32", "float64"), default="float32")
+    ap.add_argument("--maps-from", default=None, metavar="NPZ",
+                    help="no run: write the maps and the render of a run made elsewhere, e.g. on a GPU "
+                         "machine without rasterio (`scripts/bench_scenes.py --maps DIR` writes colima.npz)")
     args = ap.parse_args(argv)
+    if args.maps_from:
+        return maps_from(Path(args.maps_from), dem_file(Path(args.data)), Path(args.output))
 
     from warpflow.maps import footprint_text
     from warpflow.outputs import run_to_directory
@@ -130,6 +135,47 @@ def main(argv=None) -> dict:
           f"{summary['cells']} cells); {footprint_text(fp)}; mass change {summary['relative_mass_change']:.2e}; "
           f"-> {out}", flush=True)
     (out / "colima.json").write_text(json.dumps(row, indent=2) + "\n")
+    return row
+
+
+def maps_from(npz: Path, dem_path: Path, out: Path) -> dict:
+    """GeoTIFF maps (the DEM's CRS, transform and shape), deposit.png and colima.json from the
+    arrays of a run made elsewhere (``bench_scenes.py --maps``: same DEM, same pile)."""
+    import numpy as np
+
+    from warpflow import dem as dem_
+    from warpflow.dem.raster import read_dem, write_map
+    from warpflow.maps import footprint_summary, footprint_text
+    from warpflow.render import render_deposit, rendering_available
+
+    arrays = np.load(npz)
+    terrain = read_dem(dem_path)
+    if arrays["deposit_depth"].shape != terrain.z.shape:
+        raise SystemExit(f"{npz}: grid {arrays['deposit_depth'].shape} is not the DEM's {terrain.z.shape}")
+    out.mkdir(parents=True, exist_ok=True)
+    g = terrain.grid
+    m = dem_.terrain_metrics(terrain.z, g.dx, g.dy)
+    release = dem_.paraboloid_cap(g, PILE["x"], PILE["y"], PILE["radius_x"], PILE["radius_x"], PILE["height"]) * m.c
+    maps = {
+        "deposit_depth": ("final depth, normal to the bed", "m"),
+        "max_depth": ("maximum depth over the run, normal to the bed", "m"),
+        "max_speed": ("maximum speed along the bed", "m/s"),
+        "arrival_time": ("first time depth > 0.1 m", "s"),
+        "solid_fraction": ("final solid volume fraction", "1"),
+    }
+    for name, (description, units) in maps.items():
+        if name in arrays:
+            write_map(out / f"{name}.tif", np.asarray(arrays[name], np.float64), terrain, description=description,
+                      units=units, tags={"depth_direction": "normal", "computed_by": str(npz.name)})
+    footprint = footprint_summary(arrays["max_depth"], arrays["deposit_depth"], terrain, 0.1, release)
+    ok, why = rendering_available()
+    if ok:
+        render_deposit(out / "deposit.png", terrain, np.asarray(arrays["deposit_depth"], np.float64),
+                       title=f"Colima, full model, t = {float(arrays['meta_simulated_s']):g} s")
+    meta = {k[5:]: float(arrays[k]) for k in arrays.files if k.startswith("meta_")}
+    row = {"maps_from": str(npz), **meta, "footprint": footprint, "deposit_png": str(out / "deposit.png") if ok else why}
+    (out / "colima.json").write_text(json.dumps(row, indent=2, default=float) + "\n")
+    print(f"Colima maps from {npz}: {footprint_text(footprint)} -> {out}")
     return row
 
 
