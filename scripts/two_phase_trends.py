@@ -21,11 +21,16 @@ from warpflow.simulation import Simulation
 CHUTE_TIMES = (10.0, 14.0)  # scaled (MODEL A31)
 DAM_TIMES = (1.98, 3.96)  # 0.2 s and 0.4 s at L = 0.1 m
 FRONT_DEPTH = 1e-3  # scaled: the front is the last cell with h > 1e-3 (MODEL §6.4)
+BODY_DEPTH_FRACTION = 0.5  # the "body" of peak_solid_fraction: h >= 0.5 max h
 
 
 def chute(euler_basal=0.0, hypoplastic_number=0.0, refine=1.0, device="cpu", precision="float64",
-          overrides=(), times=CHUTE_TIMES):
-    """Curved chute (MODEL §6.1, Table A) with model = "full", Eu = Eu|_b / 100 (A25)."""
+          overrides=(), times=CHUTE_TIMES, keep_fields=False):
+    """Curved chute (MODEL §6.1, Table A) with model = "full", Eu = Eu|_b / 100 (A25).
+
+    ``keep_fields`` also returns the scaled depth and the solid fraction at each time (under
+    ``"depth"``, ``"solid_fraction"``) and the scaled cell-centre coordinates ``"x"``, ``"y"``,
+    for the figures of scripts/paper_figures.py."""
     nx, ny = int(round(160 * refine)) + 1, int(round(72 * refine)) + 1
     scene = embedded_scene("chute", [
         "physics.model=full", f"terrain.nx={nx}", f"terrain.ny={ny}", f"terrain.dx={8.0 / (nx - 1)}",
@@ -37,7 +42,9 @@ def chute(euler_basal=0.0, hypoplastic_number=0.0, refine=1.0, device="cpu", pre
     L, T = s.length_scale, s.time_scale
     X = sim.grid.x / L
     centre = int(np.argmin(np.abs(sim.grid.y / L - 18.0)))
-    out = {"nx": nx, "ny": ny}
+    out = {"nx": nx, "ny": ny, "centre": centre}
+    if keep_fields:
+        out["x"], out["y"] = X, sim.grid.y / L
     wall = 0.0
     for t in times:
         t0 = time.perf_counter()
@@ -58,7 +65,10 @@ def chute(euler_basal=0.0, hypoplastic_number=0.0, refine=1.0, device="cpu", pre
             "nu_max_body": float(nu[body].max()),
             "front_slope": float(slope[k:].max()) if k < len(slope) else 0.0,
             "e_max": float(s.pore_pressure()[h > FRONT_DEPTH].max()),
+            "nu_peak": peak_solid_fraction(h, nu),
         }
+        if keep_fields:
+            out[key].update(depth=h, solid_fraction=nu)
     out["steps"] = sim.step
     out["wall"] = wall
     out["cell_updates_per_s"] = nx * ny * sim.step / wall
@@ -67,17 +77,26 @@ def chute(euler_basal=0.0, hypoplastic_number=0.0, refine=1.0, device="cpu", pre
     return out
 
 
+def peak_solid_fraction(h, nu, body=BODY_DEPTH_FRACTION):
+    """Largest nu_s where h >= ``body`` * max h. The plain maximum of nu_s is ~1 in every run, in
+    thin cells the fluid has drained from (MODEL §6.1's packing warning); this is the peak
+    concentration of the body."""
+    return float(nu[h >= body * h.max()].max())
+
+
 def _released_phases(sim):
     r = sim.scene.release
     return (sim.released_volume * r.solid_fraction, sim.released_volume * (1.0 - r.solid_fraction))
 
 
 def dam_break(with_fields=True, refine=1.0, ny=4, device="cpu", precision="float64", block_length=3.0,
-              overrides=(), times=DAM_TIMES):
+              overrides=(), times=DAM_TIMES, keep_fields=False):
     """Dam break (MODEL §6.2, Table B): flat [0, 8] x [0, 2] scaled, block [0, block_length] x h = 1,
     nu_s = 0.6, wall at X = 0 and on the sides, open at X = 8; (Eu, Eu|_b, N_Z) =
     (0.00125, 0.125, 1.5) with the fields or (0, 0, 0) without. Uniform in Y, so a strip of ``ny``
-    rows between the side walls carries the 2-D solution."""
+    rows between the side walls carries the 2-D solution (``ny = 41`` is the paper's 161 x 41 grid
+    on [0, 2] across and gives the same profiles). ``keep_fields`` also returns the scaled
+    centre-row profiles of h and h nu_s (``"depth"``, ``"solid_height"``) and ``"x"``."""
     L = 0.1
     nx = int(round(160 * refine)) + 1
     dx = 0.8 / (nx - 1)
@@ -96,13 +115,16 @@ def dam_break(with_fields=True, refine=1.0, ny=4, device="cpu", precision="float
     sim = Simulation(scene, device=device, release_depth=depth)
     s = sim.solver
     out = {"nx": nx, "ny": ny}
+    if keep_fields:
+        out["x"] = x
     wall = 0.0
     for t in times:
         t0 = time.perf_counter()
         sim.run(end_time=t * s.time_scale)
         wall += time.perf_counter() - t0
         h = sim.field("depth")[ny // 2] / L
-        hs = h * sim.field("solid_fraction")[ny // 2]
+        nu = sim.field("solid_fraction")[ny // 2]
+        hs = h * nu
         wet = np.flatnonzero(h > FRONT_DEPTH)
         solid = np.flatnonzero(hs > FRONT_DEPTH)
         out[f"t{t:g}"] = {
@@ -110,7 +132,11 @@ def dam_break(with_fields=True, refine=1.0, ny=4, device="cpu", precision="float
             "front": float(x[wet.max()]), "solid_front": float(x[solid.max()]),
             "max_slope": float(np.abs(np.diff(h)).max() / (x[1] - x[0])),
             "rear_height": float(h[: max(1, int(1.0 / (x[1] - x[0])))].mean()),
+            "nu_peak": peak_solid_fraction(h, nu),
+            "solid_height_max": float(hs.max()),
         }
+        if keep_fields:
+            out[f"t{t:g}"].update(depth=h, solid_height=hs)
     out["steps"] = sim.step
     out["wall"] = wall
     out["cell_updates_per_s"] = nx * ny * sim.step / wall
