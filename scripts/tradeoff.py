@@ -23,9 +23,9 @@ Writes ``accuracy.csv``, ``accuracy.png`` and the generated part of ``ACCURACY.m
 ``--out`` (default docs/). Reference runs are cached under ``--cache`` (keyed by the kernel and
 solver sources, so an edited kernel recomputes them).
 
-    python scripts/tradeoff.py                  # the full study (about 30 CPU minutes, 2 cores)
-    python scripts/tradeoff.py --quick          # smoke run: tiny grids, four settings
-    python scripts/tradeoff.py --problems chute # one problem; the CSV keeps the others' rows
+    python scripts/tradeoff.py                  # the full study (about 25 CPU minutes, 2 cores)
+    python scripts/tradeoff.py --quick          # smoke run: tiny grids, five settings
+    python scripts/tradeoff.py --problems chute --axes preset   # a part; the CSV keeps the other rows
     python scripts/tradeoff.py --from-csv docs/accuracy.csv   # re-plot and rewrite the doc only
 """
 
@@ -95,7 +95,7 @@ PHYSICS_SETTINGS = (
 PRESET_SETTINGS = tuple(Setting("preset", p.name, p.overrides) for p in PRESETS.values())
 BEYOND_SETTINGS = tuple(Setting("beyond", f"cfl={c:g}", (), c) for c in (0.3, 0.4, 0.5, 0.75, 1.0))
 QUICK_SETTINGS = (NUMERICS_SETTINGS[0], NUMERICS_SETTINGS[1], NUMERICS_SETTINGS[5], NUMERICS_SETTINGS[8],
-                  BEYOND_SETTINGS[-1])
+                  BEYOND_SETTINGS[2])  # paper, float64, rk3, CFL 0.25, CFL 0.5
 
 
 def forced_cfl(scene: Scene, cfl: float) -> Scene:
@@ -463,6 +463,20 @@ def run_case(problem: Problem, setting: Setting, level, warmed: set) -> dict:
     return row
 
 
+AXIS_ORDER = ("base", "precision", "limiter", "integrator", "cfl", "physics", "preset", "beyond")
+SETTING_ORDER = tuple(s.label for s in NUMERICS_SETTINGS + PHYSICS_SETTINGS + PRESET_SETTINGS + BEYOND_SETTINGS)
+
+
+def sort_rows(rows: list[dict]) -> list[dict]:
+    """Problem, axis, setting, level: the order of the sweep, whichever runs the rows came from."""
+    def key(r):
+        return (list(PROBLEMS).index(r["problem"]), AXIS_ORDER.index(r["axis"]),
+                SETTING_ORDER.index(r["setting"]) if r["setting"] in SETTING_ORDER else len(SETTING_ORDER),
+                float(r["level"]))
+
+    return sorted(rows, key=key)
+
+
 def pareto_flags(rows: list[dict], cost: str) -> list[bool]:
     """True for the rows no other selectable, finished row beats in both cost and L1 error."""
     pts = [(float(r[cost]), float(r["l1_depth"])) if r["status"] == "ok" and r["selectable"] else None for r in rows]
@@ -537,12 +551,30 @@ COLOURS = {"paper": "black", "float64": "tab:blue", "first_order": "tab:orange",
            "mc": "tab:red", "rk3": "tab:purple", "cfl=0.05": "tab:brown", "cfl=0.2": "tab:pink",
            "cfl=0.25": "tab:olive", "granular": "tab:cyan", "two_phase": "gold",
            "two_phase+pore_pressure": "darkseagreen", "two_phase+hypoplasticity": "slateblue",
-           "fast": "limegreen", "balanced": "darkorange", "reference": "navy"}
+           "fast": "lime", "balanced": "magenta", "reference": "navy"}
+
+
+def _legend_chart(pv, settings: list[str]):
+    """A chart that shows only its legend: one entry per setting, drawn outside its axes' range."""
+    chart = pv.Chart2D()
+    chart.line([10.0, 11.0], [10.0, 11.0], color="lightgrey", width=9, label="Pareto front")
+    for setting in settings:
+        marker = "s" if setting == "paper" else "d" if setting in PRESETS else "o"
+        chart.scatter([10.0], [10.0], color=COLOURS[setting], size=9 if marker == "o" else 13, style=marker,
+                      label=f"preset {setting}" if setting in PRESETS else setting)
+    chart.x_range = [0.0, 1.0]
+    chart.y_range = [0.0, 1.0]
+    chart.hide_axes()
+    chart.legend_visible = True
+    chart.legend.SetHorizontalAlignment(chart.legend.LEFT)
+    chart.legend.SetVerticalAlignment(chart.legend.TOP)
+    return chart
 
 
 def plot(path: Path, rows: list[dict], problems: list[Problem]) -> bool:
     """Error against CPU time (top) and against stage-updates (bottom), one column per problem,
-    the Pareto front as a thick grey line. False when off-screen rendering is unavailable."""
+    the Pareto front as a thick grey line, the legend in a column of its own. False when off-screen
+    rendering is unavailable."""
     from warpflow.render import rendering_available
 
     ok, why = rendering_available()
@@ -551,8 +583,10 @@ def plot(path: Path, rows: list[dict], problems: list[Problem]) -> bool:
         return False
     import pyvista as pv
 
-    plotter = pv.Plotter(off_screen=True, shape=(2, len(problems)), window_size=(700 * len(problems), 1200),
-                         border=False)
+    columns = len(problems) + 1
+    plotter = pv.Plotter(off_screen=True, shape=(2, columns), window_size=(640 * columns, 1200), border=False,
+                         col_weights=[1.0] * len(problems) + [0.45])
+    shown = [s for s in COLOURS if any(r["setting"] == s for r in rows)]
     for col, problem in enumerate(problems):
         sub = [r for r in rows if r["problem"] == problem.name and r["selectable"] and r["status"] == "ok"]
         for row_index, (cost, flag, label) in enumerate((("cpu_time", "pareto_time", "CPU time of the run [s]"),
@@ -563,23 +597,21 @@ def plot(path: Path, rows: list[dict], problems: list[Problem]) -> bool:
             chart.title = problem.title if row_index == 0 else f"{problem.name}: against work"
             front = sorted((r for r in sub if r[flag]), key=lambda r: r[cost])
             if len(front) > 1:
-                chart.line([r[cost] for r in front], [r["l1_depth"] for r in front], color="lightgrey", width=9,
-                           label="Pareto front")
-            for setting, colour in COLOURS.items():
+                chart.line([r[cost] for r in front], [r["l1_depth"] for r in front], color="lightgrey", width=9)
+            for setting in shown:
                 pts = sorted((r for r in sub if r["setting"] == setting), key=lambda r: r["level"])
                 if not pts:
                     continue
                 x, y = [r[cost] for r in pts], [r["l1_depth"] for r in pts]
                 marker = "s" if setting == "paper" else "d" if setting in PRESETS else "o"
-                chart.line(x, y, color=colour, width=1.5 if marker == "o" else 3)
-                chart.scatter(x, y, color=colour, size=9 if marker == "o" else 13, style=marker,
-                              label=f"preset {setting}" if setting in PRESETS else setting)
+                chart.line(x, y, color=COLOURS[setting], width=1.5 if marker == "o" else 3)
+                chart.scatter(x, y, color=COLOURS[setting], size=9 if marker == "o" else 13, style=marker)
             chart.x_axis.log_scale = True
             chart.y_axis.log_scale = True
-            chart.legend_visible = row_index == 0
-            chart.legend.SetHorizontalAlignment(chart.legend.LEFT)  # errors fall to the right: lower left is free
-            chart.legend.SetVerticalAlignment(chart.legend.BOTTOM)
+            chart.legend_visible = False
             plotter.add_chart(chart)
+    plotter.subplot(0, columns - 1)
+    plotter.add_chart(_legend_chart(pv, shown))
     plotter.screenshot(str(path))
     plotter.close()
     return True
@@ -629,7 +661,8 @@ def doc_block(rows: list[dict], problems: list[Problem], meta: dict) -> str:
                     "error at second order).", ""]
         out += ["Pareto front on CPU time (no measured setting is both faster and more accurate); "
                 "`W` marks the points also on the front in cell-updates x stages:", "",
-                "| setting | grid | steps | CPU [s] | cell-updates x stages | L1(h) | front error [m] | volume error | |",
+                "| setting | grid | steps | CPU [s] | cell-updates x stages | L1(h) | front error [m] | volume error "
+                "| |",
                 "|---|---|---|---|---|---|---|---|---|"]
         for r in sorted((r for r in sub if r["pareto_time"]), key=lambda r: r["cpu_time"]):
             out.append(f"| {r['setting']} | {_level(p, r['level'])} | {r['steps']} | {r['cpu_time']:.3g} | "
@@ -651,7 +684,8 @@ def doc_block(rows: list[dict], problems: list[Problem], meta: dict) -> str:
             better = min((q for q in ok if q["cpu_time"] <= r["cpu_time"]), key=lambda q: q["l1_depth"])
             out.append(f"| {_level(p, r['level'])} | {r['l1_depth']:.3e} | {r['cpu_time']:.3g} | "
                        f"{strict['setting']} at {_level(p, strict['level'])} | "
-                       f"{r['cpu_time'] / strict['cpu_time']:.2f} x | {near['setting']} at {_level(p, near['level'])} | "
+                       f"{r['cpu_time'] / strict['cpu_time']:.2f} x | "
+                       f"{near['setting']} at {_level(p, near['level'])} | "
                        f"{r['cpu_time'] / near['cpu_time']:.2f} x | {better['setting']} at "
                        f"{_level(p, better['level'])} | {better['l1_depth']:.3e} |")
         out += ["", f"Every setting at the paper's grid ({_level(p, p.paper_level)}), relative to the paper's "
@@ -693,7 +727,7 @@ def machine() -> str:
 
 def main(argv=None) -> list[dict]:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="tiny grids and four settings (smoke run)")
+    ap.add_argument("--quick", action="store_true", help="tiny grids and five settings (smoke run)")
     ap.add_argument("--out", default=str(ROOT / "docs"), help="folder of accuracy.csv, accuracy.png, ACCURACY.md")
     ap.add_argument("--cache", default=str(ROOT / "build" / "tradeoff"), help="folder of cached reference runs")
     ap.add_argument("--problems", default=",".join(PROBLEMS), help="comma-separated subset of "
@@ -708,7 +742,7 @@ def main(argv=None) -> list[dict]:
     problems = [PROBLEMS[n](args.quick, Path(args.cache)) for n in PROBLEMS]
     cpu0 = time.process_time()
     if args.from_csv:
-        rows = read_csv(Path(args.from_csv))
+        rows = sort_rows(read_csv(Path(args.from_csv)))
         mark_fronts(rows)
     else:
         chosen = [n.strip() for n in args.problems.split(",") if n.strip()]
@@ -724,6 +758,7 @@ def main(argv=None) -> list[dict]:
                 rows += old
                 continue
             rows += [r for r in old if axes is not None and r["axis"] not in axes] + sweep(p, axes)
+        rows = sort_rows(rows)
         mark_fronts(rows)
         write_csv(csv_path, rows)
     present = [p for p in problems if any(r["problem"] == p.name for r in rows)]
@@ -733,7 +768,7 @@ def main(argv=None) -> list[dict]:
             "cpu": f"{cpu / 60:.1f} min (timed runs; references and compilation come on top)"}
     write_doc(out / "ACCURACY.md", doc_block(rows, present, meta))
     plot(out / "accuracy.png", rows, present)
-    print(f"wrote {csv_path}, {out / 'accuracy.png'}, {out / 'ACCURACY.md'}; "
+    print(f"wrote {'' if args.from_csv else f'{csv_path}, '}{out / 'accuracy.png'}, {out / 'ACCURACY.md'}; "
           f"CPU of this process {(time.process_time() - cpu0) / 60:.1f} min")
     return rows
 

@@ -1,6 +1,6 @@
 """Smoke run of scripts/tradeoff.py --quick (the speed/accuracy study of docs/ACCURACY.md).
 
-Tiny grids and four settings on each of the three problems: the CSV, the generated block of
+Tiny grids and five settings on each of the three problems: the CSV, the generated block of
 ACCURACY.md and the plot are written, the Pareto fronts are marked, and the paper's numerics get
 more accurate under refinement on every problem.
 """

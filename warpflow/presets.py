@@ -36,24 +36,36 @@ class Preset:
     measured: str  # where it sits on the front of docs/ACCURACY.md, in numbers
 
 
-# The numbers are from docs/accuracy.csv (scripts/tradeoff.py; 2-core CPU, CPU time of the time
-# stepping; "paper" = minmod, RK2, CFL 0.1, float32 on the same grid).
+# The numbers are from docs/accuracy.csv (scripts/tradeoff.py, 2026-12-14, 2-core CPU, CPU time of the
+# time stepping). "paper" = the paper's numerics, minmod, RK2, CFL 0.1, float32, on the same grid; the
+# ratios are at the paper's grid of each problem (Mangeney N = 480, smooth waves N = 400, chute 161 x 73).
 PRESETS: dict[str, Preset] = {p.name: p for p in (
     Preset(
         "fast",
         ("numerics.limiter=minmod", "numerics.integrator=rk2", "numerics.cfl=0.25", "numerics.precision=float32"),
-        "PROVISIONAL",
+        "the paper's scheme at the largest CFL number the scene allows: L1 error 0.996 / 0.95 / 1.02 x the "
+        "paper's (Mangeney / smooth waves / chute) for 0.38 / 0.40 / 0.41 x its CPU time; on the front at "
+        "every grid of the Mangeney and smooth problems and at 2 of the 4 chute grids (balanced at the "
+        "others). The error changes by at most 6% between CFL 0.1 and 0.5 on all three problems; runs "
+        "stayed stable to 0.5, lost accuracy at 0.75 and the chute blew up at 1.0",
     ),
     Preset(
         "balanced",
         ("numerics.limiter=generalized_minmod", "numerics.theta=1.5", "numerics.integrator=rk2", "numerics.cfl=0.2",
          "numerics.precision=float32"),
-        "PROVISIONAL",
+        "a sharper limiter for a quarter more steps than fast: L1 0.68 / 0.77 / 0.83 x the paper's for 0.50 / "
+        "0.50 / 0.56 x its CPU time; on the front at every grid of the Mangeney problem and of the chute and "
+        "at four of the five of the smooth problem; more accurate (0.55-0.91 x) and cheaper (0.45-0.59 x) than "
+        "the paper's numerics on every grid of every problem",
     ),
     Preset(
         "reference",
         ("numerics.limiter=mc", "numerics.integrator=rk2", "numerics.cfl=0.1", "numerics.precision=float64"),
-        "PROVISIONAL",
+        "the most accurate settings measured, for verification: L1 0.64 / 0.73 / 0.86 x the paper's for "
+        "1.11 / 1.08 / 1.36 x its CPU time; the lowest error of all settings (or tied) on every grid of the "
+        "Mangeney and smooth problems (float64 removes the float32 round-off floor: smooth waves at N = 800, L1 "
+        "6.8e-5 against 1.9e-4 for the paper's float32). On the chute balanced is as accurate and cheaper. "
+        "RK3 is not used: it never lowered the error (and in float32 its stage weights drift the mass)",
     ),
 )}
 
