@@ -107,6 +107,7 @@ def _build(opt: SinglePhaseOptions):
         manning_g_n2: real  # g n_M^2
         navier_k: real
         curvature_cap: real  # concave curvature bounded at -cap c (0 = none)
+        open_sides: wp.types.vector(length=4, dtype=wp.int32)  # west, east, south, north: 1 = open
 
     Params = wp.struct(Params, module=module)
 
@@ -374,6 +375,16 @@ def _build(opt: SinglePhaseOptions):
     # feels (the two moments differ only between two friction-held cells).
 
     @wp.func(module=module)
+    def outflow_only(f0: real, f1: real, f2: real, inflow_sign: real):
+        """An open boundary face passes no mass inwards (``inflow_sign`` = +1 on the west/south
+        side, -1 on the east/north, 0 elsewhere): the zero-gradient ghost would otherwise feed
+        the central average half the boundary cell's own flux whenever that cell moves into the
+        domain (EXT-5, docs/EXTREMES.md); the advective momentum goes with the mass."""
+        if f0 * inflow_sign > real(0.0):
+            return real(0.0), real(0.0), real(0.0)
+        return f0, f1, f2
+
+    @wp.func(module=module)
     def load_velocity(q: real, m: real, jac: real, p: Params) -> real:
         return desingularised_velocity(q / jac, m / jac, p)
 
@@ -415,6 +426,13 @@ def _build(opt: SinglePhaseOptions):
         f0, f1, f2, moment, hl, bl, hr, br, moment_r = face_from_stencil(
             h, c, jac, ann, dm, dp, vn, vt,
             static_flags[row, i + G - 1], static_flags[row, i + G], p)
+        nx = q.shape[1] - 2 * G
+        inflow = real(0.0)
+        if i == 0 and p.open_sides[0] == 1:
+            inflow = real(1.0)
+        if i == nx and p.open_sides[1] == 1:
+            inflow = real(-1.0)
+        f0, f1, f2 = outflow_only(f0, f1, f2, inflow)
         faces[0, j, i] = f0
         faces[1, j, i] = f1
         faces[2, j, i] = f2
@@ -464,6 +482,13 @@ def _build(opt: SinglePhaseOptions):
         f0, f1, f2, moment, hl, bl, hr, br, moment_r = face_from_stencil(
             h, c, jac, ann, dm, dp, vn, vt,
             static_flags[j + G - 1, col], static_flags[j + G, col], p)
+        ny = q.shape[0] - 2 * G
+        inflow = real(0.0)
+        if j == 0 and p.open_sides[2] == 1:
+            inflow = real(1.0)
+        if j == ny and p.open_sides[3] == 1:
+            inflow = real(-1.0)
+        f0, f1, f2 = outflow_only(f0, f1, f2, inflow)
         faces[0, j, i] = f0
         faces[1, j, i] = f1
         faces[2, j, i] = f2
@@ -644,7 +669,11 @@ def _build(opt: SinglePhaseOptions):
                 mx_star = mx_star / damp
                 my_star = my_star / damp
 
-        q_new = base_weight * q_base[j, i] + stage_weight * q_star
+        # mass as base + w (star - base): with the weights' products rounded, RK3's 1/3, 2/3 in
+        # float32 made or lost about 3e-8 of the mass per step; the increment form is unbiased
+        q_new = q_star
+        if base_weight != real(0.0):
+            q_new = q_base[j, i] + stage_weight * (q_star - q_base[j, i])
         mx_new = base_weight * mx_base[j, i] + stage_weight * mx_star
         my_new = base_weight * my_base[j, i] + stage_weight * my_star
 

@@ -848,6 +848,28 @@ def _build(opt: TwoPhaseOptions):
             out[K_REL] = real(0.0)
         return out
 
+    @wp.func(module=module)
+    def outflow_only(out: vecF, inflow_sign: real) -> vecF:
+        """An open boundary face passes no phase mass inwards (single_phase.outflow_only, EXT-5):
+        a phase whose mass flux points into the domain loses it with its advective momentum and
+        the tracers it carries (Z with the solid, e with the fluid)."""
+        if out[K_MS] * inflow_sign > real(0.0):
+            out[K_MS] = real(0.0)
+            out[K_SN] = real(0.0)
+            out[K_ST] = real(0.0)
+            if wp.static(hypo):
+                out[K_Z11] = real(0.0)
+                out[K_Z22] = real(0.0)
+                out[K_Z12] = real(0.0)
+                out[K_Z33] = real(0.0)
+        if out[K_MF] * inflow_sign > real(0.0):
+            out[K_MF] = real(0.0)
+            out[K_FN] = real(0.0)
+            out[K_FT] = real(0.0)
+            if wp.static(pore):
+                out[K_E] = real(0.0)
+        return out
+
     def make_face_kernel(normal_x: bool):
         """x faces (normal_x) or y faces: the same code, the components swapped by ``orient``."""
         DR = 0 if normal_x else 1  # stencil step along the normal, (row, column)
@@ -898,6 +920,18 @@ def _build(opt: TwoPhaseOptions):
                 # a wall is impermeable: no phase mass and no tracer crosses it, even where the
                 # linearly extrapolated ghost bed makes the mirrored states differ slightly
                 out = impermeable(out)
+            inflow = real(0.0)
+            if wp.static(normal_x):
+                if i == 0 and p.walls[0] == 0:
+                    inflow = real(1.0)
+                if i == p.nx and p.walls[1] == 0:
+                    inflow = real(-1.0)
+            else:
+                if j == 0 and p.walls[2] == 0:
+                    inflow = real(1.0)
+                if j == p.ny and p.walls[3] == 0:
+                    inflow = real(-1.0)
+            out = outflow_only(out, inflow)
             for k in range(NFACE):
                 faces[k, j, i] = out[k]
 
@@ -975,6 +1009,27 @@ def _build(opt: TwoPhaseOptions):
         ax = wp.max(wp.abs(vsx), wp.abs(vfx)) + wave_speed(h, c, a11, e, p)
         ay = wp.max(wp.abs(vsy), wp.abs(vfy)) + wave_speed(h, c, a22, e, p)
         return wp.max(ax * p.inv_dx, ay * p.inv_dy)
+
+    @wp.func(module=module)
+    def riemann_speed(cell: vecC, p: Params) -> real:
+        """max over the phases of |v| (3-D, along the bed) + 2 sqrt(c h + Eu e^+): the fastest a
+        dry-bed rarefaction from this cell can run (single_phase.riemann_speed, scaled units)."""
+        gx = cell[C_ZN]
+        gy = cell[C_ZT]
+        vsz = gx * cell[C_VSN] + gy * cell[C_VST]
+        vfz = gx * cell[C_VFN] + gy * cell[C_VFT]
+        vs = wp.sqrt(cell[C_VSN] * cell[C_VSN] + cell[C_VST] * cell[C_VST] + vsz * vsz)
+        vf = wp.sqrt(cell[C_VFN] * cell[C_VFN] + cell[C_VFT] * cell[C_VFT] + vfz * vfz)
+        return wp.max(vs, vf) + real(2.0) * wave_speed(cell[C_H], cell[C_C], real(1.0), cell[C_E], p)
+
+    @wp.func(module=module)
+    def capped_momentum(q: real, mx: real, my: real, zx: real, zy: real, bound: real):
+        """The momentum (mx, my) of mass q scaled down to the speed ``bound`` if it is faster."""
+        mz = zx * mx + zy * my
+        speed = wp.sqrt(mx * mx + my * my + mz * mz) / q
+        if speed > bound:
+            return mx * (bound / speed), my * (bound / speed)
+        return mx, my
 
     @wp.kernel(module=module)
     def update(
@@ -1192,8 +1247,12 @@ def _build(opt: TwoPhaseOptions):
             zs33 = state_in[F_Z33, j, i] + dt * rz33
 
         # ---- Runge-Kutta combination of the explicit part
-        qs_new = base_weight * state_base[F_QS, j, i] + stage_weight * qs_star
-        qf_new = base_weight * state_base[F_QF, j, i] + stage_weight * qf_star
+        # phase masses in increment form (single_phase.update: unbiased in float32 RK3)
+        qs_new = qs_star
+        qf_new = qf_star
+        if base_weight != real(0.0):
+            qs_new = state_base[F_QS, j, i] + stage_weight * (qs_star - state_base[F_QS, j, i])
+            qf_new = state_base[F_QF, j, i] + stage_weight * (qf_star - state_base[F_QF, j, i])
         msx_new = base_weight * state_base[F_MSX, j, i] + stage_weight * msx_star
         msy_new = base_weight * state_base[F_MSY, j, i] + stage_weight * msy_star
         mfx_new = base_weight * state_base[F_MFX, j, i] + stage_weight * mfx_star
@@ -1264,6 +1323,29 @@ def _build(opt: TwoPhaseOptions):
         if held == 1 and msx_new == real(0.0) and msy_new == real(0.0) and mfx_new == real(0.0) and mfy_new == real(0.0):
             is_static = 1
 
+        if qs_new + qf_new >= dry_mass:
+            # max principle for the Riemann invariant (single_phase.update; EXT-7): no phase of a
+            # cell outruns the largest invariant of its stencil plus gravity's pull in dt, so a
+            # film drained by its neighbours cannot run away (ghost cells left out)
+            bound = riemann_speed(cell, p)
+            if ii > 0:
+                bound = wp.max(bound, riemann_speed(load_cell(state_in, zx, zy, j, i - 1, p), p))
+            if i + 1 < state_in.shape[2] - G:
+                bound = wp.max(bound, riemann_speed(load_cell(state_in, zx, zy, j, i + 1, p), p))
+            if jj > 0:
+                bound = wp.max(bound, riemann_speed(load_cell(state_in, zx, zy, j - 1, i, p), p))
+            if j + 1 < state_in.shape[1] - G:
+                bound = wp.max(bound, riemann_speed(load_cell(state_in, zx, zy, j + 1, i, p), p))
+            bound = bound + dt * wp.sqrt(zx0 * zx0 + zy0 * zy0) * c0
+            e_bound = real(0.0)
+            if wp.static(pore):
+                e_bound = e0
+            bound = wp.max(real(0.0), bound - real(2.0) * wave_speed((qs_new + qf_new) / jac0, c0, real(1.0),
+                                                                      e_bound, p))
+            if qs_new > real(0.0):
+                msx_new, msy_new = capped_momentum(qs_new, msx_new, msy_new, zx0, zy0, bound)
+            if qf_new > real(0.0):
+                mfx_new, mfy_new = capped_momentum(qf_new, mfx_new, mfy_new, zx0, zy0, bound)
         q_new = qs_new + qf_new
         h_new = q_new / jac0
         e_new = real(0.0)

@@ -216,6 +216,8 @@ class SinglePhaseSolver:
         p.manning_g_n2 = r(parameters.gravity * parameters.manning_n ** 2)
         p.navier_k = r(parameters.navier_k)
         p.curvature_cap = r(parameters.curvature_cap)
+        p.open_sides = wp.types.vector(length=4, dtype=wp.int32)(
+            *(0 if wall else 1 for wall in (boundaries.west, boundaries.east, boundaries.south, boundaries.north)))
         self.params = p
 
     # ------------------------------------------------------------------ state in / out

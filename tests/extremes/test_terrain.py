@@ -141,7 +141,7 @@ def cliff(model: str):
 
 
 @pytest.mark.parametrize("model", [pytest.param("granular", marks=finding("EXT-2")), "fluid",
-                                   pytest.param("mixture", marks=finding("EXT-7"))])
+                                   pytest.param("mixture", marks=finding("EXT-2"))])  # EXT-7 fixed
 def test_cliff_is_sound(model, record_property):
     """Finite, depth >= 0, volume to 1e-12, and speeds below the energy bound 2 sqrt(g h0) +
     sqrt(2 g relief) = 35.9 m/s (relief 37.3 m)."""
@@ -152,7 +152,7 @@ def test_cliff_is_sound(model, record_property):
 
 @pytest.mark.parametrize("model", [pytest.param("granular", marks=finding("EXT-2")),
                                    pytest.param("fluid", marks=finding("EXT-2")),
-                                   pytest.param("mixture", marks=finding("EXT-2", "EXT-7"))])
+                                   pytest.param("mixture", marks=finding("EXT-2"))])
 def test_cliff_mass_ends_below_the_cliff(model, record_property):
     """Nothing can stay on an 84 degree face (neither water nor grains with delta = 20 deg) and
     nothing climbs back 20 m: after 30 s at least 90% of the volume lies on the runout (cells whose
@@ -263,7 +263,7 @@ def rough(kind: str, model: str):
 @pytest.mark.parametrize("kind, model", [
     pytest.param("spike", "granular", marks=finding("EXT-4")),
     pytest.param("spike", "fluid", marks=finding("EXT-4")),
-    pytest.param("spike", "mixture", marks=finding("EXT-7")),
+    pytest.param("spike", "mixture", marks=finding("EXT-4")),  # EXT-7 fixed: finite, 43 m/s
     ("noise", "granular"),
     ("noise", "fluid"),
     ("noise", "mixture"),
@@ -277,7 +277,7 @@ def test_spike_and_noise_are_sound(kind, model, record_property):
 
 
 @pytest.mark.parametrize("kind, model", [("spike", "granular"), ("spike", "fluid"),
-                                         pytest.param("spike", "mixture", marks=finding("EXT-7")),
+                                         ("spike", "mixture"),  # EXT-7 fixed
                                          ("noise", "granular"), ("noise", "fluid"), ("noise", "mixture")])
 def test_spike_and_noise_do_not_stop_the_flow(kind, model, record_property):
     """The slope (20 deg) exceeds the friction (15 deg): the mass moves on downslope. Spike: at

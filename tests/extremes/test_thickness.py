@@ -249,8 +249,8 @@ def test_release_touching_the_boundary_is_sound(kind, side, record_property):
 
 
 @pytest.mark.parametrize("kind, side", [
-    ("dam", "wall"), pytest.param("dam", "open", marks=finding("EXT-5")),
-    ("mixture_dam", "wall"), pytest.param("mixture_dam", "open", marks=finding("EXT-5")),
+    ("dam", "wall"), ("dam", "open"),  # EXT-5 fixed: open faces pass no mass inwards
+    ("mixture_dam", "wall"), ("mixture_dam", "open"),
     ("pile", "wall"), ("pile", "open"),
     ("outflow", "wall"), ("outflow", "open"),
 ])
