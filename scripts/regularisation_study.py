@@ -49,22 +49,29 @@ SETTINGS = {
                    "physics.pore_pressure_in_wave_speed=false"),
 }
 CHUTE_CASES = {"chute Eu_b=0.1 N_Z=0.5": (0.1, 0.5), "chute Eu_b=0 N_Z=0.8": (0.0, 0.8),
-               "chute Eu_b=0 N_Z=0": (0.0, 0.0)}
-CHUTE_SHORT = {"combined": "chute Eu_b=0.1 N_Z=0.5", "nz08": "chute Eu_b=0 N_Z=0.8", "reference": "chute Eu_b=0 N_Z=0"}
+               "chute Eu_b=0 N_Z=0": (0.0, 0.0), "chute Eu_b=0.1 N_Z=0": (0.1, 0.0)}
+CHUTE_SHORT = {"combined": "chute Eu_b=0.1 N_Z=0.5", "nz08": "chute Eu_b=0 N_Z=0.8", "reference": "chute Eu_b=0 N_Z=0",
+               "eu01": "chute Eu_b=0.1 N_Z=0"}
 DEFAULT_CHUTE = ("combined", "nz08")  # the reference (no fields) only on request
 DAM_CASES = {"dam (b) fields": True, "dam (a) no fields": False}
 ONE_THREAD = ("numerics.cpu_threads=1",)
 PLATEAU = 0.9  # the rear "at near initial height": h >= 0.9 (the block is h = 1)
+BODY = 0.1  # chute: the body front is the last centre-line cell with h > 0.1 max h (a surge runs ahead)
 CLIFF_WIDTH = 0.25  # scaled: the cliff is the largest drop of h over this distance (5 cells at Delta)
-METRICS = ("front", "solid_front", "front_slope", "cliff_drop", "nu_peak", "solid_height_max", "h_max",
+METRICS = ("front", "body_front", "solid_front", "front_slope", "cliff_drop", "nu_peak", "solid_height_max", "h_max",
            "rear_height", "plateau_end", "h_at_3.5", "e_max")
 
 
 def chute_run(case: str, setting: str, refine: float) -> dict:
     eub, nz = CHUTE_CASES[case]
-    r = chute(eub, nz, refine, overrides=(*ONE_THREAD, *SETTINGS[setting]))
-    return {t: {k: r[f"t{t:g}"][k] for k in ("front", "front_slope", "nu_peak", "solid_height_max", "h_max", "e_max")}
-            for t in CHUTE_TIMES} | {"steps": r["steps"]}
+    r = chute(eub, nz, refine, overrides=(*ONE_THREAD, *SETTINGS[setting]), keep_fields=True)
+    out = {"steps": r["steps"]}
+    for t in CHUTE_TIMES:
+        m = r[f"t{t:g}"]
+        out[t] = {k: m[k] for k in ("front", "front_slope", "nu_peak", "solid_height_max", "h_max", "e_max")}
+        line = m["depth"][r["centre"]]
+        out[t]["body_front"] = float(r["x"][np.flatnonzero(line > BODY * line.max()).max()])
+    return out
 
 
 def dam_run(case: str, setting: str, refine: float) -> dict:
