@@ -308,7 +308,13 @@ def _build(opt: SinglePhaseOptions):
         a22 = c * c * (real(1.0) + zx * zx)
         ax = wp.abs(vx) + wp.sqrt(p.k_speed * p.gravity * a11 * c * h)
         ay = wp.abs(vy) + wp.sqrt(p.k_speed * p.gravity * a22 * c * h)
-        return wp.max(ax * p.inv_dx, ay * p.inv_dy)
+        rate = wp.max(ax * p.inv_dx, ay * p.inv_dy)
+        if h > p.dry_depth:
+            # the source's own scale (EXT-6): a film at rest has almost no wave speed, but gravity
+            # g sin(theta) moves it a cell in sqrt(2 dx / (g sin theta)); dt <= CFL sqrt(dx / (g sin))
+            sine = wp.sqrt(zx * zx + zy * zy) * c
+            rate = wp.max(rate, wp.sqrt(p.gravity * sine * wp.max(p.inv_dx, p.inv_dy)))
+        return rate
 
     # ---------------------------------------------------------------- one direction
 

@@ -1008,7 +1008,11 @@ def _build(opt: TwoPhaseOptions):
         a22 = c * c * (real(1.0) + zx * zx)
         ax = wp.max(wp.abs(vsx), wp.abs(vfx)) + wave_speed(h, c, a11, e, p)
         ay = wp.max(wp.abs(vsy), wp.abs(vfy)) + wave_speed(h, c, a22, e, p)
-        return wp.max(ax * p.inv_dx, ay * p.inv_dy)
+        rate = wp.max(ax * p.inv_dx, ay * p.inv_dy)
+        if h > p.dry_depth:
+            # gravity's own time scale (single_phase.cell_speed, EXT-6), scaled units (g = 1)
+            rate = wp.max(rate, wp.sqrt(wp.sqrt(zx * zx + zy * zy) * c * wp.max(p.inv_dx, p.inv_dy)))
+        return rate
 
     @wp.func(module=module)
     def riemann_speed(cell: vecC, p: Params) -> real:

@@ -277,9 +277,9 @@ FINDINGS = {
     "EXT-5": "EXT-5 an open boundary is not outflow-only: the ghost copies the boundary cell's depth "
              "with its normal velocity clipped to 0, so the KT flux 0.5 q_b v_b carries mass in "
              "wherever the boundary cell moves into the domain (+1.3% of a dam break's volume in 16 s)",
-    "EXT-6": "EXT-6 the time step sees only wave speeds, not gravity: a 1e-6 m film at rest on a 30 deg "
-             "slope gets dt = CFL dx / sqrt(g c h) = 69 s (20 s to the end time) and leaves its first "
-             "step at g sin(theta) dt = 100 m/s without having moved (energy bound 26.7 m/s)",
+    "EXT-6": "EXT-6 (time step fixed: dt <= CFL sqrt(dx / (g sin theta)), first dt 0.09 s, speeds within "
+             "the bound) a 1e-6 m film on a 30 deg slope leaves a trail: after 20 s 84-85% of it lies in "
+             "the 8 cells at the downslope wall, not the >= 90% a sliding film reaches",
     "EXT-7": "EXT-7 the two-phase kernel has no bound on thin-cell speeds (the single-phase "
              "Riemann-invariant max principle): a mixture at a one-cell cliff reaches 6-7e3 m/s, on "
              "the spike its velocities overflow, and the time step collapses",

@@ -65,8 +65,7 @@ def film(regime: str, model: str):
 
 
 @pytest.mark.parametrize("regime, model", [
-    pytest.param("above", "granular", marks=finding("EXT-6")),
-    pytest.param("above", "fluid", marks=finding("EXT-6")),
+    ("above", "granular"), ("above", "fluid"),  # EXT-6: the gravity time-step limit fixed these
     ("between", "granular"), ("between", "fluid"), ("below", "granular"), ("below", "fluid"),
 ])
 def test_film_is_sound(regime, model, record_property):
