@@ -61,7 +61,7 @@ def two_phase_bytes_per_cell_step(precision: str, fields: int, faces: int, stage
     return stages * (face + drain + update)
 
 
-def make_full_solver(n: int, precision: str, device: str):
+def make_full_solver(n: int, precision: str, device: str, threads: int = 1):
     """The full model (two-phase + pore pressure + hypoplasticity) on the same pile and plane."""
     from warpflow.scene import parse_scene
     from warpflow.simulation import Simulation
@@ -75,6 +75,7 @@ def make_full_solver(n: int, precision: str, device: str):
         "terrain": {"kind": "flat", "nx": 3, "ny": 3, "dx": 1.0}, "release": {"kind": "none"},
         "physics": {"model": "full", "basal_friction_angle": 20.0, "length_scale": 1.0},
         "numerics": {"precision": precision, "cfl": 0.2, "dry_tolerance": 1e-4, "active_region": False,
+                     "cpu_threads": threads,
                      "boundary_west": "wall", "boundary_east": "wall", "boundary_south": "wall",
                      "boundary_north": "wall"},
         "run": {"end_time": 1e30}, "output": {"times": [], "snapshots": False},
@@ -164,7 +165,7 @@ def main(argv=None) -> list[dict]:
             for n in sizes:
                 for thr in threads:
                     if model == "full":
-                        s = make_full_solver(n, precision, args.device)
+                        s = make_full_solver(n, precision, args.device, thr)
                         per_cell = two_phase_bytes_per_cell_step(precision, len(s.FIELDS), s.faces_x.shape[0])
                     else:
                         s = make_solver(n, model, precision, args.device, thr)

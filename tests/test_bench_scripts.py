@@ -1,0 +1,36 @@
+"""The benchmark scripts run (issue #6: `scripts/bench_*.py --quick` is exercised on the CPU).
+They measure speed; nothing here times anything, it checks that each row is complete and sane."""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+from pathlib import Path
+
+SCRIPTS = Path(__file__).resolve().parents[1] / "scripts"
+
+
+def _script(name: str):
+    spec = importlib.util.spec_from_file_location(name, SCRIPTS / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_bench_kernels_quick_measures_every_configuration(tmp_path):
+    """Dry Coulomb and the full model, one and two CPU threads, 32^2 and 64^2: a positive,
+    finite rate per row, written to the CSV."""
+    rows = _script("bench_kernels").main(["--quick", "--models", "granular", "full", "--precision", "float32",
+                                          "--threads", "1", "2", "--csv", str(tmp_path / "k.csv")])
+    assert {(r["model"], r["threads"], r["n"]) for r in rows} >= {("granular", 1, 32), ("granular", 2, 64),
+                                                                  ("full", 1, 32), ("full", 1, 64)}
+    assert all(math.isfinite(r["cell_updates_per_second"]) and r["cell_updates_per_second"] > 0 for r in rows)
+    assert (tmp_path / "k.csv").read_text().count("\n") == len(rows) + 1
+
+
+def test_bench_scenes_quick_runs_the_chute_with_the_full_model(tmp_path):
+    """The curved chute (full model) for 0.1 s: steps taken, mass conserved to float32 round-off."""
+    rows = _script("bench_scenes").main(["--quick", "--scenes", "chute", "--json", str(tmp_path / "s.json")])
+    (row,) = rows
+    assert row["model"] == "full" and row["steps"] > 0 and abs(row["mass_change"]) < 1e-5
+    assert (tmp_path / "s.json").exists()
