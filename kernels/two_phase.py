@@ -1360,6 +1360,8 @@ def _build(opt: TwoPhaseOptions):
             if wp.static(clamp_e):
                 low, high = pore_pressure_bounds(c0, bracket + p.euler_basal * p.alpha * e0, p)
                 qe_new = wp.clamp(qe_new, low * qf_new, high * qf_new)
+            if qf_new < dry_mass:
+                qe_new = real(0.0)  # no fluid, no pore-pressure content (as Z without solid)
             state_out[F_QE, j, i] = qe_new
             e_new = desingularised_ratio(qf_new / jac0, qe_new / jac0, p)
         if wp.static(hypo):
@@ -1373,6 +1375,14 @@ def _build(opt: TwoPhaseOptions):
                 rotated = jaumann_rotation(stress_tensor(zn11, zn22, zn12, zn33, g1, g2, nrm), nrm,
                                            omega * real(dt_arr[0]) * p.inv_time_scale)
                 zn11, zn22, zn12, zn33 = contravariant(rotated, gu1, gu2, nrm)
+            if qs_new < dry_mass:
+                # a cell without solid holds no intergranular stress: its Z content would be
+                # advanced by the source on desingularised ratios and grew without bound where
+                # the solid had left (Colima, 294 s: 1e34, then NaN in 1471 cells)
+                zn11 = real(0.0)
+                zn22 = real(0.0)
+                zn12 = real(0.0)
+                zn33 = real(0.0)
             state_out[F_Z11, j, i] = zn11
             state_out[F_Z22, j, i] = zn22
             state_out[F_Z12, j, i] = zn12
