@@ -97,6 +97,9 @@ def run_case(name, terrain, depth, end_time, friction, device, precision, cfl=0.
         "mass_change": sim.volume() / sim.released_volume - 1, "max_depth": float(h.max()),
         "released_m3": sim.released_volume,
     }
+    if getattr(sim.solver, "options", None) is not None and getattr(sim.solver.options, "hypoplasticity", False):
+        # the hypoplastic stress stays bounded (BUG-9 in docs/VERIFICATION.md watches it)
+        row["max_abs_stress"] = float(max(np.nanmax(np.abs(v)) for v in sim.solver.stress().values()))
     if maps:
         Path(maps).mkdir(parents=True, exist_ok=True)
         arrays = {"deposit_depth": h, **sim.solver.maxima(), "solid_fraction": sim.field("solid_fraction")}
