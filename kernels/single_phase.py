@@ -381,12 +381,18 @@ def _build(opt: SinglePhaseOptions):
     # feels (the two moments differ only between two friction-held cells).
 
     @wp.func(module=module)
-    def outflow_only(f0: real, f1: real, f2: real, inflow_sign: real):
-        """An open boundary face passes no mass inwards (``inflow_sign`` = +1 on the west/south
-        side, -1 on the east/north, 0 elsewhere): the zero-gradient ghost would otherwise feed
-        the central average half the boundary cell's own flux whenever that cell moves into the
-        domain (EXT-5, docs/EXTREMES.md); the advective momentum goes with the mass."""
-        if f0 * inflow_sign > real(0.0):
+    def outflow_only(f0: real, f1: real, f2: real, k: int, n: int, open_minus: int, open_plus: int):
+        """Face ``k`` of ``n`` cells along the normal: if it is an open boundary face (k = 0 with
+        the minus side open, k = n with the plus side open) it passes no mass inwards. The
+        zero-gradient ghost would otherwise feed the central average half the boundary cell's
+        own flux whenever that cell moves into the domain (EXT-5, docs/EXTREMES.md); the
+        advective momentum goes with the mass."""
+        inflow = real(0.0)
+        if k == 0 and open_minus == 1:
+            inflow = real(1.0)
+        if k == n and open_plus == 1:
+            inflow = real(-1.0)
+        if f0 * inflow > real(0.0):
             return real(0.0), real(0.0), real(0.0)
         return f0, f1, f2
 
@@ -432,13 +438,7 @@ def _build(opt: SinglePhaseOptions):
         f0, f1, f2, moment, hl, bl, hr, br, moment_r = face_from_stencil(
             h, c, jac, ann, dm, dp, vn, vt,
             static_flags[row, i + G - 1], static_flags[row, i + G], p)
-        nx = q.shape[1] - 2 * G
-        inflow = real(0.0)
-        if i == 0 and p.open_sides[0] == 1:
-            inflow = real(1.0)
-        if i == nx and p.open_sides[1] == 1:
-            inflow = real(-1.0)
-        f0, f1, f2 = outflow_only(f0, f1, f2, inflow)
+        f0, f1, f2 = outflow_only(f0, f1, f2, i, q.shape[1] - 2 * G, p.open_sides[0], p.open_sides[1])
         faces[0, j, i] = f0
         faces[1, j, i] = f1
         faces[2, j, i] = f2
@@ -488,13 +488,7 @@ def _build(opt: SinglePhaseOptions):
         f0, f1, f2, moment, hl, bl, hr, br, moment_r = face_from_stencil(
             h, c, jac, ann, dm, dp, vn, vt,
             static_flags[j + G - 1, col], static_flags[j + G, col], p)
-        ny = q.shape[0] - 2 * G
-        inflow = real(0.0)
-        if j == 0 and p.open_sides[2] == 1:
-            inflow = real(1.0)
-        if j == ny and p.open_sides[3] == 1:
-            inflow = real(-1.0)
-        f0, f1, f2 = outflow_only(f0, f1, f2, inflow)
+        f0, f1, f2 = outflow_only(f0, f1, f2, j, q.shape[0] - 2 * G, p.open_sides[2], p.open_sides[3])
         faces[0, j, i] = f0
         faces[1, j, i] = f1
         faces[2, j, i] = f2

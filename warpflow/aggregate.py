@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .ensemble import MEMBERS_DIR, EnsembleError, read_design
+from .ensemble import MEMBERS_DIR, EnsembleError, _csv_value, read_design
 
 DEFAULT_THRESHOLDS = (0.1, 1.0)  # m
 DEFAULT_PERCENTILES = (10.0, 50.0, 90.0)
@@ -294,15 +294,8 @@ OUTCOME_UNITS = {"runout_length": "m", "affected_area": "m^2", "deposit_volume":
 
 
 def _cell(value) -> str:
-    if value is None:
-        return ""
-    if isinstance(value, float):
-        return repr(value)
-    if isinstance(value, (list, dict)):
-        return json.dumps(value)
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    return str(value)
+    """A CSV cell as the design table writes it (`ensemble._csv_value`); a missing value is empty."""
+    return "" if value is None else _csv_value(value)
 
 
 def _write_outcomes(path: Path, keys: list[str], rows: list[dict]) -> None:
