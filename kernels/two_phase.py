@@ -75,6 +75,11 @@ class TwoPhaseOptions:
     clamp_pore_pressure: bool = True  # finding 10
     tension_cap: bool = True  # finding 4
     z_normal_flux_correction: bool = True  # finding 9
+    # thin layers store desingularised e and Z contents, as they do momentum (BUG-9); False only
+    # to reproduce the unbounded growth in docs/VERIFICATION.md
+    thin_tracer_reset: bool = True
+    # Z kept in the cone tr T >= 0, |dev T| <= tr T (BUG-9); False only to reproduce the blow-up
+    admissible_stress: bool = True
 
 
 def state_fields(options: TwoPhaseOptions) -> tuple[str, ...]:
@@ -131,6 +136,8 @@ def _build(opt: TwoPhaseOptions):
     clamp_e = opt.clamp_pore_pressure and pore
     cap_tension = opt.tension_cap
     z_normal_fix = opt.z_normal_flux_correction
+    thin_reset = opt.thin_tracer_reset
+    admissible = opt.admissible_stress and opt.hypoplasticity
     G = GHOST
     module = "warpflow_two_phase_" + hashlib.sha1(repr(opt).encode()).hexdigest()[:12]
     limited = make_limiter(real, opt.limiter, opt.theta, module=module)
@@ -588,6 +595,26 @@ def _build(opt: TwoPhaseOptions):
     def contravariant(s: mat33, gu1: vec3, gu2: vec3, n: vec3):
         """s^ab = g^a . s . g^b and s^33 = n . s . n (MODEL §9 finding 2)."""
         return (wp.dot(gu1, s @ gu1), wp.dot(gu2, s @ gu2), wp.dot(gu1, s @ gu2), wp.dot(n, s @ n))
+
+    @wp.func(module=module)
+    def admissible_stress(z11: real, z22: real, z12: real, z33: real, zx: real, zy: real):
+        """Z (or its content J h nu_s Z: the set is a cone) returned to the admissible states
+        tr T >= 0 and |dev T| <= tr T (BUG-9, docs/MODEL_NOTES.md). The source's T (T:D)/(tr T)^2
+        grows like |dev T|^2/(tr T)^2: unbounded where an explicit step leaves tr T near 0 with a
+        finite deviator. The cone is far wider than any frictional limit (|dev T|/tr T at most
+        about 0.5), so admissible states are not touched; tr T <= 0 (no tension under the
+        convention of MODEL §9 finding 12) holds no stress, and the source keeps it at 0."""
+        g1, g2, n, gu1, gu2 = surface_frame(zx, zy)
+        t = stress_tensor(z11, z22, z12, z33, g1, g2, n)
+        tr_t = wp.trace(t)
+        if tr_t <= real(0.0):
+            return real(0.0), real(0.0), real(0.0), real(0.0)
+        iso = (tr_t / real(3.0)) * wp.identity(n=3, dtype=real)
+        dev = t - iso
+        norm = wp.sqrt(wp.ddot(dev, dev))
+        if norm <= tr_t:
+            return z11, z22, z12, z33
+        return contravariant(iso + (tr_t / norm) * dev, gu1, gu2, n)
 
     # ================================================================ faces
 
@@ -1362,6 +1389,10 @@ def _build(opt: TwoPhaseOptions):
                 qe_new = wp.clamp(qe_new, low * qf_new, high * qf_new)
             if qf_new < dry_mass:
                 qe_new = real(0.0)  # no fluid, no pore-pressure content (as Z without solid)
+            elif qf_new < thin_mass:
+                if wp.static(thin_reset):
+                    # thin layer: store the desingularised content q e(q, qe), as the momentum (BUG-9)
+                    qe_new = qf_new * desingularised_ratio(qf_new / jac0, qe_new / jac0, p)
             state_out[F_QE, j, i] = qe_new
             e_new = desingularised_ratio(qf_new / jac0, qe_new / jac0, p)
         if wp.static(hypo):
@@ -1375,6 +1406,8 @@ def _build(opt: TwoPhaseOptions):
                 rotated = jaumann_rotation(stress_tensor(zn11, zn22, zn12, zn33, g1, g2, nrm), nrm,
                                            omega * real(dt_arr[0]) * p.inv_time_scale)
                 zn11, zn22, zn12, zn33 = contravariant(rotated, gu1, gu2, nrm)
+            if wp.static(admissible):
+                zn11, zn22, zn12, zn33 = admissible_stress(zn11, zn22, zn12, zn33, zx0, zy0)
             if qs_new < dry_mass:
                 # a cell without solid holds no intergranular stress: its Z content would be
                 # advanced by the source on desingularised ratios and grew without bound where
@@ -1383,6 +1416,18 @@ def _build(opt: TwoPhaseOptions):
                 zn22 = real(0.0)
                 zn12 = real(0.0)
                 zn33 = real(0.0)
+            elif qs_new < thin_mass:
+                if wp.static(thin_reset):
+                    # thin layer: store the desingularised content q Z(q, qZ), as the momentum.
+                    # Faces carry the desingularised Z, below the content's own ratio in a thin
+                    # cell, so without this a draining cell kept its content and each drain-refill
+                    # cycle multiplied its ratio (Colima: 1e12 in 1-3 mm cells, carried into the
+                    # deposit as Z = -6e10, then NaN; BUG-9)
+                    hs_new = qs_new / jac0
+                    zn11 = qs_new * desingularised_ratio(hs_new, zn11 / jac0, p)
+                    zn22 = qs_new * desingularised_ratio(hs_new, zn22 / jac0, p)
+                    zn12 = qs_new * desingularised_ratio(hs_new, zn12 / jac0, p)
+                    zn33 = qs_new * desingularised_ratio(hs_new, zn33 / jac0, p)
             state_out[F_Z11, j, i] = zn11
             state_out[F_Z22, j, i] = zn22
             state_out[F_Z12, j, i] = zn12

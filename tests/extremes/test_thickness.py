@@ -275,3 +275,30 @@ def test_release_touching_the_boundary_end_state(kind, side, record_property):
         assert m.end("volume_ratio") < 0.5
     else:
         assert m.end("share_in_last_10_cells") >= 0.9
+
+
+# ------------------------------------------------------------------ a thin mixture layer carries its stress
+
+
+def test_thin_mixture_layer_keeps_a_uniform_stress_uniform(record_property):
+    """BUG-9 (docs/VERIFICATION.md): a uniform hypoplastic stress Z_33 = 0.1, carried by a 0.5 mm
+    mixture film (between the dry depth 0.1 mm and the desingularisation depth 1 mm) that a 5 cm
+    layer pushes down a rough 30 deg slope, for 400 steps. Without the hypoplastic source
+    (f_s0 = 0) and with equal densities (no relative-flux term), Z is a pure tracer, so no cell may
+    end above 0.1. Measured: 0.089 now; 0.60 before thin layers stored their desingularised Z
+    content (draining cells kept their content, so their ratio ratcheted up)."""
+    rng = np.random.default_rng(3)
+    ny, nx, dx = 24, 64, 0.5
+    x = (np.arange(nx) + 0.5) * dx
+    z = -x[None, :] * math.tan(math.radians(30.0)) + 0.02 * rng.standard_normal((ny, nx))
+    h = np.where((x > 2.0) & (x < 6.0), 0.05, np.where((x >= 6.0) & (x < 20.0), 5e-4, 0.0))[None, :] * np.ones((ny, 1))
+    solver = two_phase_solver("hypo", z, dx, Boundaries(True, True, True, True), basal_friction_deg=20.0,
+                              f_s0=0.0, density_ratio=1.0)
+    solver.set_state(h, 0.0, 0.0, solid_fraction=0.5, stress=0.1)
+    for _ in range(400):
+        solver.step(1e30)
+    qs = solver.interior("qs")
+    ratio = solver.interior("z33")[qs > 0] / qs[qs > 0]
+    record_property("max_z33", float(ratio.max()))
+    assert np.isfinite(ratio).all()
+    assert ratio.max() <= 0.1 * (1 + 1e-12), f"Z_33 grew to {ratio.max():.3g} in a thin layer (BUG-9)"
