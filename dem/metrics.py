@@ -60,7 +60,7 @@ class TerrainMetrics:
 
     Fields (all read-only ``(ny, nx)`` float64 arrays):
 
-    * ``zx, zy``: first derivatives (central differences, §3.4);
+    * ``zx, zy``: first derivatives (cell means of the bilinear bed's gradient, see `terrain_metrics`);
     * ``zxx, zxy, zyy``: second derivatives (3-point and 4-point cross formulas, §3.4);
     * ``jacobian``: J = sqrt(1 + zx^2 + zy^2), surface area per unit map area;
     * ``c``: n_Z = 1/J, so J c = 1;
@@ -97,10 +97,15 @@ class TerrainMetrics:
 def terrain_metrics(z: np.ndarray, dx: float, dy: float) -> TerrainMetrics:
     """Metrics of the bed ``z`` [(ny, nx), canonical orientation] with spacings ``dx``, ``dy``.
 
-    Derivatives are the centred formulas of MODEL.md §3.4 on the bed padded by one linearly
-    extrapolated ghost layer (`pad_bed`), so first derivatives at the edges are one-sided and
-    second derivatives across an edge are zero. Raises ValueError if ``z`` holds NaN or inf
-    (fill or mask missing data first).
+    Derivatives are computed on the bed padded by one linearly extrapolated ghost layer
+    (`pad_bed`), so first derivatives at the edges are one-sided and second derivatives across an
+    edge are zero. Second derivatives are the centred formulas of MODEL.md §3.4; first
+    derivatives are the cell mean of the gradient of the bilinear bed through the corner means
+    (the bed of the numerical scheme, ``solver.bed_geometry``): face bed minus face bed, i.e. the
+    centred difference averaged over the three rows (columns) with weights 1/4, 1/2, 1/4. Both
+    are second order, and on planes and quadratic beds they equal the plain centred difference
+    (EXT-4, docs/EXTREMES.md). Raises ValueError if ``z`` holds NaN or inf (fill or mask missing
+    data first).
     """
     z = np.asarray(z, dtype=np.float64)
     if z.ndim != 2:
@@ -119,8 +124,22 @@ def terrain_metrics(z: np.ndarray, dx: float, dy: float) -> TerrainMetrics:
     east, west = zp[1:-1, 2:], zp[1:-1, :-2]
     north, south = zp[2:, 1:-1], zp[:-2, 1:-1]
 
-    zx = (east - west) / (2.0 * dx)
-    zy = (north - south) / (2.0 * dy)
+    # first derivatives: the cell mean of the gradient of the bed the scheme uses, the bilinear
+    # interpolant through the corner beds (mean of four nodes, solver.bed_geometry), i.e. the
+    # difference of the two face beds (means of two corners), which is the centred difference
+    # averaged over the rows j-1, j, j+1 (columns for zy) with weights 1/4, 1/2, 1/4. Exact on
+    # planes and quadratics, second order like the plain centred difference, but it sees every
+    # node the cell's bed offsets see: with the plain centred difference a cell whose corner
+    # touches a one-node spike had a 58 deg bilinear bed and a 20 deg metric (J, c, the direction
+    # of its velocity), and its thin layer ran at 3x the energy bound (EXT-4)
+    # (sorted sums: a mirrored or transposed DEM gives bitwise the mirrored or transposed slope)
+    corner = 0.25 * np.sort(np.stack([zp[:-1, :-1], zp[1:, :-1], zp[:-1, 1:], zp[1:, 1:]]), axis=0).sum(axis=0)
+    face_e = 0.5 * (corner[:-1, 1:] + corner[1:, 1:])
+    face_w = 0.5 * (corner[:-1, :-1] + corner[1:, :-1])
+    face_n = 0.5 * (corner[1:, :-1] + corner[1:, 1:])
+    face_s = 0.5 * (corner[:-1, :-1] + corner[:-1, 1:])
+    zx = (face_e - face_w) / dx
+    zy = (face_n - face_s) / dy
     zxx = ((east + west) - 2.0 * centre) / dx**2  # (E + W) first: bitwise even under a mirror
     zyy = ((north + south) - 2.0 * centre) / dy**2
     # (NE + SW) - (NW + SE): bitwise odd under a mirror and even under transposition

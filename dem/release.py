@@ -40,7 +40,7 @@ def cylinder(grid: Grid, x, y, radius, height) -> np.ndarray:
 def arc_length(terrain_grid: Grid, z: np.ndarray) -> np.ndarray:
     """Surface arc length along each row, xi = x0 + int_{x0}^{X} sqrt(1 + zx^2) dX'.
 
-    A cumulative trapezoid of the DEM's own slope zx (the §3.4 central differences the
+    A cumulative trapezoid of the DEM's own slope zx (`terrain_metrics`, the slope the
     solver uses).
     """
     z = np.asarray(z, dtype=np.float64)

@@ -267,13 +267,17 @@ FINDINGS = {
              "on mass in units J_f^2 c h but on momentum in units J h v, so in the cliff cell it removes "
              "momentum about 3x faster than mass: a numerical drag that holds the water on the 84 deg "
              "face near 3.5 m/s, where it piles up into a 10-15 m vertical column; the same momentum "
-             "diffusion hands the cliff cell's large q v to the thin cell above the edge (47 m/s)",
+             "diffusion hands the cliff cell's large q v to the thin cell above the edge (47 m/s). "
+             "Removing the drag alone is no fix (tried): the horizontal velocity carried into the J = 10 "
+             "cell turns into 10x the 3-D speed (no normal impulse at the convex break), 430 m/s; and the "
+             "mass diffusion's J_f^2 = 30 pumps mass back up from the runout (docs/EXTREMES.md)",
     "EXT-3": "EXT-3 a granular deposit in a pit never comes to rest: its rim on the pit wall (bed "
              "slope > delta) settles into a discrete steady state that moves without moving mass "
              "(KT mass diffusion back up the wall balances the advective flux; kinetic energy constant)",
-    "EXT-4": "EXT-4 thin cells (h ~ 1e-4 to 1e-2 m) next to a one-node spike reach 3x the energy bound; "
-             "their bilinear bed offsets describe a 58 deg bed while their centred metric (J, c, the "
-             "Riemann bound's gravity allowance) sees the 20 deg plane",
+    "EXT-4": "EXT-4 (fixed: zx, zy are the cell means of the bilinear bed's gradient, dem.terrain_metrics) "
+             "thin cells (h ~ 1e-4 to 1e-2 m) next to a one-node spike reached 3x the energy bound; "
+             "their bilinear bed offsets described a 58 deg bed while their centred metric (J, c, the "
+             "Riemann bound's gravity allowance) saw the 20 deg plane",
     "EXT-5": "EXT-5 an open boundary is not outflow-only: the ghost copies the boundary cell's depth "
              "with its normal velocity clipped to 0, so the KT flux 0.5 q_b v_b carries mass in "
              "wherever the boundary cell moves into the domain (+1.3% of a dam break's volume in 16 s)",

@@ -261,9 +261,9 @@ def rough(kind: str, model: str):
 
 
 @pytest.mark.parametrize("kind, model", [
-    pytest.param("spike", "granular", marks=finding("EXT-4")),
-    pytest.param("spike", "fluid", marks=finding("EXT-4")),
-    pytest.param("spike", "mixture", marks=finding("EXT-4")),  # EXT-7 fixed: finite, 43 m/s
+    ("spike", "granular"),  # EXT-4 fixed (metric of the bilinear bed): 9.2 m/s, was 93
+    ("spike", "fluid"),  # 16.9 m/s, was 84
+    ("spike", "mixture"),  # EXT-7 fixed: finite, 43 m/s; EXT-4 fixed: 13.7 m/s
     ("noise", "granular"),
     ("noise", "fluid"),
     ("noise", "mixture"),
