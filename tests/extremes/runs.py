@@ -273,7 +273,9 @@ FINDINGS = {
              "mass diffusion's J_f^2 = 30 pumps mass back up from the runout (docs/EXTREMES.md)",
     "EXT-3": "EXT-3 a granular deposit in a pit never comes to rest: its rim on the pit wall (bed "
              "slope > delta) settles into a discrete steady state that moves without moving mass "
-             "(KT mass diffusion back up the wall balances the advective flux; kinetic energy constant)",
+             "(KT mass diffusion back up the wall, at the held pile's own wave speed, balances the "
+             "advective flux; the rim's gravity excess goes into the held cell as diffusive momentum, "
+             "which friction destroys; kinetic energy constant)",
     "EXT-4": "EXT-4 (fixed: zx, zy are the cell means of the bilinear bed's gradient, dem.terrain_metrics) "
              "thin cells (h ~ 1e-4 to 1e-2 m) next to a one-node spike reached 3x the energy bound; "
              "their bilinear bed offsets described a 58 deg bed while their centred metric (J, c, the "
@@ -283,7 +285,10 @@ FINDINGS = {
              "wherever the boundary cell moves into the domain (+1.3% of a dam break's volume in 16 s)",
     "EXT-6": "EXT-6 (time step fixed: dt <= CFL sqrt(dx / (g sin theta)), first dt 0.09 s, speeds within "
              "the bound) a 1e-6 m film on a 30 deg slope leaves a trail: after 20 s 84-85% of it lies in "
-             "the 8 cells at the downslope wall, not the >= 90% a sliding film reaches",
+             "the 8 cells at the downslope wall, not the >= 90% a sliding film reaches. The trail is "
+             "frozen at half the desingularisation depth: the thin-layer reset m := q v_des, desingularised "
+             "again at the next load, damps a layer below that depth by v_des/v (0.34) every stage "
+             "(removing it without hoarding raw speeds above the bound is open, docs/EXTREMES.md)",
     "EXT-7": "EXT-7 the two-phase kernel has no bound on thin-cell speeds (the single-phase "
              "Riemann-invariant max principle): a mixture at a one-cell cliff reaches 6-7e3 m/s, on "
              "the spike its velocities overflow, and the time step collapses",
