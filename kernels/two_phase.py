@@ -80,6 +80,8 @@ class TwoPhaseOptions:
     thin_tracer_reset: bool = True
     # Z kept in the cone tr T >= 0, |dev T| <= tr T (BUG-9); False only to reproduce the blow-up
     admissible_stress: bool = True
+    # a phase moving towards a face of zero inner depth stops there (BUG-10)
+    blocked_face_rule: bool = True
 
 
 def state_fields(options: TwoPhaseOptions) -> tuple[str, ...]:
@@ -138,6 +140,7 @@ def _build(opt: TwoPhaseOptions):
     z_normal_fix = opt.z_normal_flux_correction
     thin_reset = opt.thin_tracer_reset
     admissible = opt.admissible_stress and opt.hypoplasticity
+    blocked_rule = opt.blocked_face_rule
     G = GHOST
     module = "warpflow_two_phase_" + hashlib.sha1(repr(opt).encode()).hexdigest()[:12]
     limited = make_limiter(real, opt.limiter, opt.theta, module=module)
@@ -1054,6 +1057,13 @@ def _build(opt: TwoPhaseOptions):
         return wp.max(vs, vf) + real(2.0) * wave_speed(cell[C_H], cell[C_C], real(1.0), cell[C_E], p)
 
     @wp.func(module=module)
+    def blocked_component(m: real, h_plus_face: real, h_minus_face: real) -> real:
+        """A momentum component towards a face of zero inner depth is removed (update)."""
+        if (m > real(0.0) and h_plus_face == real(0.0)) or (m < real(0.0) and h_minus_face == real(0.0)):
+            return real(0.0)
+        return m
+
+    @wp.func(module=module)
     def capped_momentum(q: real, mx: real, my: real, zx: real, zy: real, bound: real):
         """The momentum (mx, my) of mass q scaled down to the speed ``bound`` if it is faster."""
         mz = zx * mx + zy * my
@@ -1333,6 +1343,16 @@ def _build(opt: TwoPhaseOptions):
             if wp.max(north, south) > real(2.01) * h0 or (north == real(0.0) and south == real(0.0)):
                 msy_new = real(0.0)
                 mfy_new = real(0.0)
+            if wp.static(blocked_rule):
+                # a blocked face: the face a phase moves towards is out of reach (a dry neighbour
+                # whose surface stands above the cell's face level), so the motion meets an
+                # obstacle that passes no mass and, at zero face depth, no pressure either; the
+                # impact is inelastic (Colima: a 0.3 m solid cell in a one-cell gully kept
+                # 187 m/s against its blocked west face for seconds and set dt to 5 ms; BUG-10)
+                msx_new = blocked_component(msx_new, east, west)
+                mfx_new = blocked_component(mfx_new, east, west)
+                msy_new = blocked_component(msy_new, north, south)
+                mfy_new = blocked_component(mfy_new, north, south)
         if qs_new < dry_mass:
             msx_new = real(0.0)
             msy_new = real(0.0)
