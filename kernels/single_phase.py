@@ -64,6 +64,9 @@ class SinglePhaseOptions:
     earth_pressure: str = "hydrostatic"  # "hydrostatic" | "savage_hutter"
     fluid_friction: str = "none"  # "none" | "manning" | "navier"
     static_face_rule: bool = True
+    # members stacked along the rows, each with its own Params, dt and time (warpflow/batched.py):
+    # kernels take a `Batch` and a 3-D launch (member, row, column); False builds the one-grid code
+    batched: bool = False
 
 
 _CACHE: dict[SinglePhaseOptions, object] = {}
@@ -110,6 +113,28 @@ def _build(opt: SinglePhaseOptions):
         open_sides: wp.types.vector(length=4, dtype=wp.int32)  # west, east, south, north: 1 = open
 
     Params = wp.struct(Params, module=module)
+    batched = opt.batched
+
+    class Batch:
+        """What a batched launch needs beyond a member's Params: members are stacked along the
+        rows, each ``rows`` padded rows (its own ghosts) and ``slots`` reduction slots long."""
+        members: wp.array(dtype=Params)
+        dt: wp.array(dtype=wp.float64)  # each member's step; 0 = at its target (cells are copied)
+        regions: wp.array(dtype=wp.int32)  # each member's cells to compute: rows r0, r1, columns c0, c1
+        rows: int
+        slots: int
+
+    Batch = wp.struct(Batch, module=module) if batched else None
+    ParamsArg = Batch if batched else Params  # the type of the kernels' ``params`` argument
+
+    if batched:
+        @wp.func(module=module)
+        def in_member_region(b: Batch, member: int, row: int, col: int, extra_row: int, extra_col: int) -> bool:
+            """Row and column (within the member; faces: ``extra`` more) inside the member's own
+            region: its active region, or none once it has reached its target."""
+            k = 4 * member
+            return (row >= b.regions[k] and row < b.regions[k + 1] + extra_row
+                    and col >= b.regions[k + 2] and col < b.regions[k + 3] + extra_col)
 
     # ---------------------------------------------------------------- point functions
 
@@ -406,10 +431,18 @@ def _build(opt: SinglePhaseOptions):
         static_flags: wp.array2d(dtype=wp.int32),
         zx: wp.array2d(dtype=real), zy: wp.array2d(dtype=real),
         d_west: wp.array2d(dtype=real), d_east: wp.array2d(dtype=real),
-        p: Params, faces: wp.array3d(dtype=real), row0: int, col0: int,
+        params: ParamsArg, faces: wp.array3d(dtype=real), row0: int, col0: int,
     ):
         """Faces between columns i-1 and i (i = 0..nx) of interior row j; x is the normal."""
-        j, i = wp.tid()
+        if wp.static(batched):
+            member, j, i = wp.tid()
+            if params.dt[member] == wp.float64(0.0) or not in_member_region(params, member, j + row0, i + col0, 0, 1):
+                return
+            p = params.members[member]
+            j += member * params.rows
+        else:
+            j, i = wp.tid()
+            p = params
         j += row0
         i += col0
         row = j + G
@@ -455,11 +488,23 @@ def _build(opt: SinglePhaseOptions):
         static_flags: wp.array2d(dtype=wp.int32),
         zx: wp.array2d(dtype=real), zy: wp.array2d(dtype=real),
         d_south: wp.array2d(dtype=real), d_north: wp.array2d(dtype=real),
-        p: Params, faces: wp.array3d(dtype=real), row0: int, col0: int,
+        params: ParamsArg, faces: wp.array3d(dtype=real), row0: int, col0: int,
     ):
         """Faces between rows j-1 and j (j = 0..ny) of interior column i; y is the normal
         (the x code with the components swapped)."""
-        j, i = wp.tid()
+        if wp.static(batched):
+            member, j, i = wp.tid()
+            if params.dt[member] == wp.float64(0.0) or not in_member_region(params, member, j + row0, i + col0, 1, 0):
+                return
+            p = params.members[member]
+            base = member * params.rows  # the member's first padded row
+            rows = params.rows
+            j += base
+        else:
+            j, i = wp.tid()
+            p = params
+            base = int(0)
+            rows = q.shape[0]
         j += row0
         i += col0
         col = i + G
@@ -488,7 +533,7 @@ def _build(opt: SinglePhaseOptions):
         f0, f1, f2, moment, hl, bl, hr, br, moment_r = face_from_stencil(
             h, c, jac, ann, dm, dp, vn, vt,
             static_flags[j + G - 1, col], static_flags[j + G, col], p)
-        f0, f1, f2 = outflow_only(f0, f1, f2, j, q.shape[0] - 2 * G, p.open_sides[2], p.open_sides[3])
+        f0, f1, f2 = outflow_only(f0, f1, f2, j - base, rows - 2 * G, p.open_sides[2], p.open_sides[3])
         faces[0, j, i] = f0
         faces[1, j, i] = f1
         faces[2, j, i] = f2
@@ -502,14 +547,23 @@ def _build(opt: SinglePhaseOptions):
     @wp.kernel(module=module)
     def drain(
         q: wp.array2d(dtype=real), fx: wp.array3d(dtype=real), fy: wp.array3d(dtype=real),
-        dt_arr: wp.array(dtype=wp.float64), p: Params, theta: wp.array2d(dtype=real), row0: int, col0: int,
+        dt_arr: wp.array(dtype=wp.float64), params: ParamsArg, theta: wp.array2d(dtype=real), row0: int, col0: int,
     ):
         """Draining factor (Bollermann, Chen, Kurganov & Noelle 2013): the share of each
         outgoing mass flux a cell can pay this sub-step, so depths never become negative."""
-        j, i = wp.tid()
+        if wp.static(batched):
+            member, j, i = wp.tid()
+            if params.dt[member] == wp.float64(0.0) or not in_member_region(params, member, j + row0, i + col0, 0, 0):
+                return
+            p = params.members[member]
+            j += member * params.rows
+        else:
+            j, i = wp.tid()
+            member = int(0)
+            p = params
         j += row0
         i += col0
-        dt = real(dt_arr[0])
+        dt = real(dt_arr[member])
         out = (wp.max(fx[0, j, i + 1], real(0.0)) + wp.max(-fx[0, j, i], real(0.0))) * p.inv_dx
         out += (wp.max(fy[0, j + 1, i], real(0.0)) + wp.max(-fy[0, j, i], real(0.0))) * p.inv_dy
         demand = dt * out
@@ -537,7 +591,7 @@ def _build(opt: SinglePhaseOptions):
         fx: wp.array3d(dtype=real), fy: wp.array3d(dtype=real), theta: wp.array2d(dtype=real),
         zx: wp.array2d(dtype=real), zy: wp.array2d(dtype=real),
         zxx: wp.array2d(dtype=real), zxy: wp.array2d(dtype=real), zyy: wp.array2d(dtype=real),
-        dt_arr: wp.array(dtype=wp.float64), base_weight: real, stage_weight: real, p: Params,
+        dt_arr: wp.array(dtype=wp.float64), base_weight: real, stage_weight: real, params: ParamsArg,
         q_out: wp.array2d(dtype=real), mx_out: wp.array2d(dtype=real), my_out: wp.array2d(dtype=real),
         static_out: wp.array2d(dtype=wp.int32),
         speed_max: wp.array(dtype=real), with_speed: int,
@@ -549,12 +603,26 @@ def _build(opt: SinglePhaseOptions):
 
         Reductions go to element ``slot`` of their arrays: one slot per band of rows launched
         from its own CPU thread (Warp's CPU atomics are not atomic across threads)."""
-        jj, ii = wp.tid()
+        if wp.static(batched):
+            member, jj, ii = wp.tid()
+            if not in_member_region(params, member, jj + row0, ii + col0, 0, 0):
+                return
+            p = params.members[member]
+            base = member * params.rows  # the member's first padded row
+            end = base + params.rows - G  # one past its last interior row
+            jj += base
+            slot += member * params.slots
+        else:
+            jj, ii = wp.tid()
+            member = int(0)
+            p = params
+            base = int(0)
+            end = q_in.shape[0] - G
         jj += row0
         ii += col0
         j = jj + G
         i = ii + G
-        dt = real(dt_arr[0])
+        dt = real(dt_arr[member])
         if dt == real(0.0):
             # a step after the target time was reached (CUDA graph chunks): exactly nothing
             q_out[j, i] = q_in[j, i]
@@ -694,9 +762,9 @@ def _build(opt: SinglePhaseOptions):
                 bound = wp.max(bound, riemann_speed(q_in[j, i - 1], mx_in[j, i - 1], my_in[j, i - 1], zx[j, i - 1], zy[j, i - 1], p))
             if i + 1 < q_in.shape[1] - G:
                 bound = wp.max(bound, riemann_speed(q_in[j, i + 1], mx_in[j, i + 1], my_in[j, i + 1], zx[j, i + 1], zy[j, i + 1], p))
-            if jj > 0:
+            if jj > base:
                 bound = wp.max(bound, riemann_speed(q_in[j - 1, i], mx_in[j - 1, i], my_in[j - 1, i], zx[j - 1, i], zy[j - 1, i], p))
-            if j + 1 < q_in.shape[0] - G:
+            if j + 1 < end:
                 bound = wp.max(bound, riemann_speed(q_in[j + 1, i], mx_in[j + 1, i], my_in[j + 1, i], zx[j + 1, i], zy[j + 1, i], p))
             # the cell's own invariant |v| + 2 sqrt(K g c h) may not exceed the stencil's largest
             # gravity's along-bed pull is g sin(theta) = g |grad z| / J; pressure and the normal
@@ -757,10 +825,18 @@ def _build(opt: SinglePhaseOptions):
     @wp.kernel(module=module)
     def initial_speed(
         q: wp.array2d(dtype=real), mx: wp.array2d(dtype=real), my: wp.array2d(dtype=real),
-        zx: wp.array2d(dtype=real), zy: wp.array2d(dtype=real), p: Params,
+        zx: wp.array2d(dtype=real), zy: wp.array2d(dtype=real), params: ParamsArg,
         speed_max: wp.array(dtype=real),
     ):
-        jj, ii = wp.tid()
+        if wp.static(batched):
+            member, jj, ii = wp.tid()
+            p = params.members[member]
+            slot = member * params.slots
+            jj += member * params.rows
+        else:
+            jj, ii = wp.tid()
+            p = params
+            slot = int(0)
         j = jj + G
         i = ii + G
         c = normal_c(zx[j, i], zy[j, i])
@@ -768,19 +844,28 @@ def _build(opt: SinglePhaseOptions):
         h = q[j, i] / jac
         vx = desingularised_velocity(h, mx[j, i] / jac, p)
         vy = desingularised_velocity(h, my[j, i] / jac, p)
-        wp.atomic_max(speed_max, 0, cell_speed(h, vx, vy, zx[j, i], zy[j, i], p))
+        wp.atomic_max(speed_max, slot, cell_speed(h, vx, vy, zx[j, i], zy[j, i], p))
 
     @wp.kernel(module=module)
     def accumulate_maxima(
         q: wp.array2d(dtype=real), mx: wp.array2d(dtype=real), my: wp.array2d(dtype=real),
-        zx: wp.array2d(dtype=real), zy: wp.array2d(dtype=real), p: Params,
+        zx: wp.array2d(dtype=real), zy: wp.array2d(dtype=real), params: ParamsArg,
         time: wp.array(dtype=wp.float64), arrival_depth: real,
         max_depth: wp.array2d(dtype=real), max_speed: wp.array2d(dtype=real),
         arrival_time: wp.array2d(dtype=wp.float64), row0: int, col0: int,
     ):
         """Hazard maxima on the device after every step: max depth, max 3-D speed, and the first
         time the depth exceeded ``arrival_depth`` (negative while never reached)."""
-        jj, ii = wp.tid()
+        if wp.static(batched):
+            member, jj, ii = wp.tid()
+            if not in_member_region(params, member, jj + row0, ii + col0, 0, 0):
+                return
+            p = params.members[member]
+            jj += member * params.rows
+        else:
+            jj, ii = wp.tid()
+            member = int(0)
+            p = params
         jj += row0
         ii += col0
         j = jj + G
@@ -796,17 +881,25 @@ def _build(opt: SinglePhaseOptions):
         max_depth[jj, ii] = wp.max(max_depth[jj, ii], h)
         max_speed[jj, ii] = wp.max(max_speed[jj, ii], speed)
         if h > arrival_depth and arrival_time[jj, ii] < wp.float64(0.0):
-            arrival_time[jj, ii] = time[0]
+            arrival_time[jj, ii] = time[member]
 
     @wp.kernel(module=module)
     def wet_bounds(q: wp.array2d(dtype=real), bounds: wp.array(dtype=wp.int32)):
-        """Row and column bounds (min row, max row, min col, max col) of cells with mass."""
-        jj, ii = wp.tid()
-        if q[jj + G, ii + G] > real(0.0):
-            wp.atomic_min(bounds, 0, jj)
-            wp.atomic_max(bounds, 1, jj)
-            wp.atomic_min(bounds, 2, ii)
-            wp.atomic_max(bounds, 3, ii)
+        """Row and column bounds (min row, max row, min col, max col) of cells with mass
+        (batched: four per member, rows counted within the member)."""
+        if wp.static(batched):
+            member, jj, ii = wp.tid()
+            row = member * (q.shape[0] / (bounds.shape[0] / 4)) + jj
+            slot = 4 * member
+        else:
+            jj, ii = wp.tid()
+            row = jj
+            slot = int(0)
+        if q[row + G, ii + G] > real(0.0):
+            wp.atomic_min(bounds, slot, jj)
+            wp.atomic_max(bounds, slot + 1, jj)
+            wp.atomic_min(bounds, slot + 2, ii)
+            wp.atomic_max(bounds, slot + 3, ii)
 
     @wp.kernel(module=module)
     def fill_ghosts_x(
@@ -852,8 +945,12 @@ def _build(opt: SinglePhaseOptions):
         static_flags: wp.array2d(dtype=wp.int32), zx: wp.array2d(dtype=real), zy: wp.array2d(dtype=real),
         ny: int, wall_south: int, wall_north: int,
     ):
-        """South/north ghost rows (whole padded width, so corners are filled too)."""
-        k, i = wp.tid()
+        """South/north ghost rows (whole padded width, so corners are filled too); batched: of
+        every member, each ``ny + 2 G`` rows."""
+        if wp.static(batched):
+            member, k, i = wp.tid()
+        else:
+            k, i = wp.tid()
         side = k / G
         layer = k - side * G
         wall = wall_south
@@ -870,6 +967,9 @@ def _build(opt: SinglePhaseOptions):
                 jsrc = G + layer
             else:
                 jsrc = G + ny - 1 - layer
+        if wp.static(batched):
+            jg += member * (ny + 2 * G)
+            jsrc += member * (ny + 2 * G)
         ratio = normal_c(zx[jsrc, i], zy[jsrc, i]) / normal_c(zx[jg, i], zy[jg, i])
         q[jg, i] = q[jsrc, i] * ratio
         mx[jg, i] = mx[jsrc, i] * ratio
@@ -882,7 +982,7 @@ def _build(opt: SinglePhaseOptions):
         my[jg, i] = my_ghost
         static_flags[jg, i] = static_flags[jsrc, i]
 
-    return _Kernels(real=real, Params=Params, face_x=face_x, face_y=face_y, drain=drain, update=update,
+    return _Kernels(real=real, Params=Params, Batch=Batch, face_x=face_x, face_y=face_y, drain=drain, update=update,
                     initial_speed=initial_speed, accumulate_maxima=accumulate_maxima, wet_bounds=wet_bounds,
                     fill_ghosts_x=fill_ghosts_x, fill_ghosts_y=fill_ghosts_y)
 
@@ -891,6 +991,7 @@ def _build(opt: SinglePhaseOptions):
 class _Kernels:
     real: object
     Params: object
+    Batch: object  # None unless options.batched
     face_x: object
     face_y: object
     drain: object

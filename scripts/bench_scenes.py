@@ -60,6 +60,39 @@ def colima(data: Path):
     return np.asarray(t.z), {"dx": g.dx, "x0": g.x0, "y0": g.y0}
 
 
+def frank_inputs(data: Path):
+    """Frank Slide terrain and release (vertical thickness converted to normal depth), read
+    with numpy from the ESRI ASCII grids (no rasterio needed)."""
+    folder = data / "frankslide"
+    z, hd = read_ascii_grid(folder / "Frankslide_topography.asc")
+    pile, _ = read_ascii_grid(folder / "Frankslide_pile.asc")
+    g = dem.Grid(z.shape[1], z.shape[0], hd["cellsize"], hd["cellsize"],
+                 hd["xllcorner"] + hd["cellsize"] / 2, hd["yllcorner"] + hd["cellsize"] / 2)
+    terrain = dem.Terrain(np.nan_to_num(z, nan=np.nanmax(z)), g)
+    m = dem.terrain_metrics(terrain.z, g.dx, g.dy)
+    return terrain, np.nan_to_num(pile, nan=0.0).clip(min=0) * m.c  # vertical -> normal
+
+
+def hsiaolin_inputs(data: Path):
+    """The Hsiaolin-size scene: terrain (a 3.7 km x 2.2 km crop of Colima at 10 m) and release."""
+    z, meta = colima(data)
+    dx = meta["dx"]
+    g = dem.Grid(z.shape[1], z.shape[0], dx, dx, meta["x0"], meta["y0"])
+    # 3.7 km x 2.2 km: the Colima tile is 4.5 km square; take 742 x 444 cells at 5 m
+    # (rows 456-899, columns 158-899: the northern part, with the summit inside it, not
+    # on its edge) and average 2 x 2 blocks to 10 m (371 x 222)
+    z10 = z[456:900, 158:900].reshape(222, 2, 371, 2).mean(axis=(1, 3))
+    g10 = dem.Grid(371, 222, 10.0, 10.0, g.x0 + 158 * dx + 2.5, g.y0 + 456 * dx + 2.5)
+    terrain = dem.Terrain(z10, g10)
+    m = dem.terrain_metrics(z10, 10.0, 10.0)
+    # release: the highest 57e4 m2 (5700 cells) region's neighbourhood, a cap of 2.4e7 m3
+    jc, ic = np.unravel_index(np.argmax(z10), z10.shape)
+    xc, yc = g10.x[ic], g10.y[jc]
+    depth = dem.paraboloid_cap(g10, xc, yc, 426.0, 426.0, 1.0)
+    depth *= 2.4e7 / ((depth * m.jacobian).sum() * 100.0)
+    return terrain, depth
+
+
 def scene_for(kind: str, **numerics):
     base = {
         "terrain": {"kind": "flat", "nx": 3, "ny": 3, "dx": 1.0},
@@ -177,23 +210,17 @@ def main(argv=None):
             if not folder.exists():
                 print(f"skip frank: {folder} not found")
                 continue
-            z, hd = read_ascii_grid(folder / "Frankslide_topography.asc")
-            pile, _ = read_ascii_grid(folder / "Frankslide_pile.asc")
-            g = dem.Grid(z.shape[1], z.shape[0], hd["cellsize"], hd["cellsize"],
-                         hd["xllcorner"] + hd["cellsize"] / 2, hd["yllcorner"] + hd["cellsize"] / 2)
-            terrain = dem.Terrain(np.nan_to_num(z, nan=np.nanmax(z)), g)
-            m = dem.terrain_metrics(terrain.z, g.dx, g.dy)
-            depth = np.nan_to_num(pile, nan=0.0).clip(min=0) * m.c  # vertical -> normal
+            terrain, depth = frank_inputs(data)
             results.append(run_case("frank", terrain, depth, 100.0 * scale, 12.0, args.device, args.precision,
                                     model=model_for("frank"))[0])
         if name in ("colima", "hsiaolin"):
             if not (data / "colima").exists():
                 print(f"skip {name}: {data / 'colima'} not found")
                 continue
-            z, meta = colima(data)
-            dx = meta["dx"]
-            g = dem.Grid(z.shape[1], z.shape[0], dx, dx, meta["x0"], meta["y0"])
             if name == "colima":
+                z, meta = colima(data)
+                dx = meta["dx"]
+                g = dem.Grid(z.shape[1], z.shape[0], dx, dx, meta["x0"], meta["y0"])
                 terrain = dem.Terrain(z, g)
                 m = dem.terrain_metrics(z, dx, dx)
                 # the pile of scripts/colima.py: 30 m high vertically, converted to normal depth
@@ -205,18 +232,7 @@ def main(argv=None):
                 results.append(run_case("colima", terrain, depth, 300.0 * scale, 27.0, args.device, args.precision,
                                         model=model_for(name), physics=physics, maps=args.maps)[0])
             else:
-                # 3.7 km x 2.2 km: the Colima tile is 4.5 km square; take 742 x 444 cells at 5 m
-                # (rows 456-899, columns 158-899: the northern part, with the summit inside it, not
-                # on its edge) and average 2 x 2 blocks to 10 m (371 x 222)
-                z10 = z[456:900, 158:900].reshape(222, 2, 371, 2).mean(axis=(1, 3))
-                g10 = dem.Grid(371, 222, 10.0, 10.0, g.x0 + 158 * dx + 2.5, g.y0 + 456 * dx + 2.5)
-                terrain = dem.Terrain(z10, g10)
-                m = dem.terrain_metrics(z10, 10.0, 10.0)
-                # release: the highest 57e4 m2 (5700 cells) region's neighbourhood, a cap of 2.4e7 m3
-                jc, ic = np.unravel_index(np.argmax(z10), z10.shape)
-                xc, yc = g10.x[ic], g10.y[jc]
-                depth = dem.paraboloid_cap(g10, xc, yc, 426.0, 426.0, 1.0)
-                depth *= 2.4e7 / ((depth * m.jacobian).sum() * 100.0)
+                terrain, depth = hsiaolin_inputs(data)
                 row, sim = run_case("hsiaolin", terrain, depth, 182.0 * scale, 16.0, args.device, args.precision,
                                     model=model_for(name), physics={"length_scale": float(depth.max())},
                                     maps=args.maps)

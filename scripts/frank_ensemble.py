@@ -1,7 +1,7 @@
 """Frank Slide friction study as an ensemble: basal friction angle 10-25 degrees on a Dask cluster.
 
     python scripts/frank_ensemble.py [--members 16] [--end-time 100] [--workers 2] [-o OUTDIR] [--data DIR]
-        [--device cpu|cuda] [--gpus 0,1] [--precision float32|float64]
+        [--device cpu|cuda] [--gpus 0,1] [--precision float32|float64] [--batch-size N] [--no-batched]
 
 The full study (16 members, delta = 10, 11, ..., 25 degrees, 100 s simulated, 2 local Dask workers):
 
@@ -11,8 +11,10 @@ Data and scene: as scripts/frank_slide.py (Frankslide_topography.asc and Franksl
 ``../shared/data/frankslide``, 201 x 201 cells at 20 m, no CRS: local metres; dry Coulomb, CFL 0.2,
 dry tolerance 1 mm). The design is ``physics.basal_friction_angle=10:25:N`` (a grid), run by
 `warpflow.ensemble.run_ensemble` on a `distributed.LocalCluster` of ``--workers`` processes
-(``--workers 0``: serially in this process), then aggregated (`warpflow.aggregate`: probability
-of maximum depth above 1, 5 and 10 m, mean and percentiles) into ``OUTDIR/aggregate/``.
+(``--workers 0``: serially in this process), each worker stepping its batch of members together
+(docs/ENSEMBLES.md "Batched members"; ``--no-batched``: one after another), then aggregated
+(`warpflow.aggregate`: probability of maximum depth above 1, 5 and 10 m, mean and percentiles)
+into ``OUTDIR/aggregate/``.
 
 Calibration stand-in: the data holds no mapped deposit of the 1903 event, so this is a twin
 experiment. The deposit_depth map of the member closest to delta = 15 degrees is copied to
@@ -59,6 +61,10 @@ def main(argv=None) -> dict:
     ap.add_argument("--data", default=str(frank_slide.DEFAULT_DATA), help="shared data folder holding frankslide/")
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--precision", choices=("float32", "float64"), default="float32")
+    ap.add_argument("--batch-size", type=int, default=None,
+                    help="members per Dask task (default: the members split evenly over the workers)")
+    ap.add_argument("--no-batched", dest="batched", action="store_false",
+                    help="run the members of a task one after another instead of stepping them together")
     ap.add_argument("--no-png", dest="png", action="store_false", help="no PNG pictures")
     args = ap.parse_args(argv)
 
@@ -90,8 +96,8 @@ def main(argv=None) -> dict:
     t0 = time.perf_counter()
     with warnings.catch_warnings():  # no CRS: local metres (said in the docstring)
         warnings.simplefilter("ignore", RasterWarning)
-        results = run_ensemble(members, workers=workers, gpus=gpus, device=args.device,
-                               on_result=lambda r: print("  " + result_line(r), flush=True))
+        results = run_ensemble(members, workers=workers, gpus=gpus, device=args.device, batch_size=args.batch_size,
+                               batched=args.batched, on_result=lambda r: print("  " + result_line(r), flush=True))
     run_s = time.perf_counter() - t0
     report = write_report(out, results, {"design": design.kind, "script": "scripts/frank_ensemble.py"})
     t1 = time.perf_counter()
@@ -113,6 +119,7 @@ def main(argv=None) -> dict:
           f"running {run_s:.3g} s, aggregation {aggregate_s:.3g} s, total {total_s:.3g} s; "
           f"aggregate in {out / 'aggregate'}, calibration in {out / 'calibration'}")
     summary = {"members": len(members), "end_time_s": args.end_time, "workers": workers, "device": args.device,
+               "batched": args.batched, "batch_size": args.batch_size,
                "run_s": run_s, "aggregate_s": aggregate_s, "total_s": total_s, "report": report,
                "aggregate_files": agg["files"],
                "best": calibration["best"][0]["member"] if calibration and calibration["best"] else None}

@@ -3,7 +3,10 @@
 # /work/.library/device): Warp from the CUDA-only archive, data from .carry/data (made with
 # `python scripts/bench_scenes.py --prepare .carry/data` plus the Frank Slide .asc files).
 #   carry: [".carry"]; command: bash scripts/gpu_bench.sh
+# PARTS picks what runs (default all three, about 8 minutes): PARTS=ensemble bash scripts/gpu_bench.sh
 set -u
+PARTS=${PARTS:-kernels scenes ensemble}
+part() { case " $PARTS " in *" $1 "*) return 0 ;; *) return 1 ;; esac; }
 mkdir -p /tmp/site && xz -dc .carry/*.tar.xz | tar -xf - -C /tmp/site
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
 [ -f .carry/data/colima/colima_5m_epsg32613.npy.xz ] && xz -dkf .carry/data/colima/colima_5m_epsg32613.npy.xz  # 1.5 MB instead of 3.2 MB in the carry
@@ -11,9 +14,12 @@ OUT=${OUT:-/tmp/out}
 mkdir -p "$OUT"
 nvidia-smi --query-gpu=name,memory.total,clocks.max.memory --format=csv | tee "$OUT/gpu.txt"
 git rev-parse HEAD 2>/dev/null | tee -a "$OUT/gpu.txt"
-python3 scripts/bench_kernels.py --device cuda --models granular full --precision float32 \
+part kernels && python3 scripts/bench_kernels.py --device cuda --models granular full --precision float32 \
     --csv "$OUT/kernels_f32.csv" 2>&1 | grep -v '^Warp\|^Module' | tee "$OUT/kernels_f32.txt"
-python3 scripts/bench_kernels.py --device cuda --models granular full --precision float64 \
+part kernels && python3 scripts/bench_kernels.py --device cuda --models granular full --precision float64 \
     --sizes 1024 2048 4096 --csv "$OUT/kernels_f64.csv" 2>&1 | grep -v '^Warp\|^Module' | tee "$OUT/kernels_f64.txt"
-python3 scripts/bench_scenes.py --device cuda --data .carry/data --scenes chute frank hsiaolin colima \
+part scenes && python3 scripts/bench_scenes.py --device cuda --data .carry/data --scenes chute frank hsiaolin colima \
     --active-region-check 20 --maps "$OUT/maps" --json "$OUT/scenes.json" 2>&1 | grep -v '^Warp\|^Module' | tee "$OUT/scenes.txt"
+# members per hour, batched against one after another (docs/PERFORMANCE.md "Ensembles")
+part ensemble && python3 scripts/bench_ensemble.py --device cuda --data .carry/data --members 16 --hsiaolin-models granular full \
+    --json "$OUT/ensemble.json" --csv "$OUT/ensemble.csv" 2>&1 | grep -v '^Warp\|^Module' | tee "$OUT/ensemble.txt"

@@ -34,3 +34,20 @@ def test_bench_scenes_quick_runs_the_chute_with_the_full_model(tmp_path):
     (row,) = rows
     assert row["model"] == "full" and row["steps"] > 0 and abs(row["mass_change"]) < 1e-5
     assert (tmp_path / "s.json").exists()
+
+
+def test_bench_ensemble_quick_batched_members_equal_members_alone(tmp_path):
+    """Frank Slide, 2 members, 0.5 s: a positive, finite members-per-hour for both ways of
+    running them, the batched members bitwise equal to the members run alone, CSV written."""
+    import pytest
+
+    from conftest import SHARED_DATA
+
+    if not (SHARED_DATA / "frankslide").is_dir():
+        pytest.skip(f"Frank Slide data not found in {SHARED_DATA / 'frankslide'}")
+    rows = _script("bench_ensemble").main(["--quick", "--scenes", "frank", "--data", str(SHARED_DATA),
+                                           "--csv", str(tmp_path / "e.csv")])
+    assert [r["mode"] for r in rows] == ["one_after_another", "batched"]
+    assert all(math.isfinite(r["members_per_hour"]) and r["members_per_hour"] > 0 for r in rows)
+    assert rows[1]["max_q_difference"] == 0.0 and rows[1]["steps_max"] == rows[0]["steps_max"] > 0
+    assert (tmp_path / "e.csv").read_text().count("\n") == len(rows) + 1

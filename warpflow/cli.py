@@ -284,7 +284,10 @@ def _ensemble_parsers(sub) -> None:
     ens.add_argument("--scheduler", default=None, metavar="ADDRESS", help="use a running Dask scheduler")
     ens.add_argument("--gpus", type=_list_of(int, "GPU numbers"), default=None,
                      help="with --workers/--scheduler: worker k runs on cuda:GPUS[k %% len(GPUS)], e.g. 0,1")
-    ens.add_argument("--batch-size", type=int, default=1, help="members per task (same grid; default 1)")
+    ens.add_argument("--batch-size", type=int, default=None,
+                     help="members per task (same grid; default: one task per grid serially, one per worker)")
+    ens.add_argument("--no-batched", dest="batched", action="store_false",
+                     help="run the members of a task one after another, not stepped together")
     ens.add_argument("--retries", type=int, default=2, help="reruns of a task whose worker died (default 2)")
     ens.add_argument("--thresholds", type=_list_of(float, "depths [m]"), default=list(DEFAULT_THRESHOLDS),
                      help="max-depth thresholds of the probability maps [m] (default "
@@ -344,7 +347,7 @@ def _ensemble(args) -> int:
     try:
         results = run_ensemble(members, workers=args.workers, scheduler=args.scheduler, gpus=args.gpus,
                                batch_size=args.batch_size, retries=args.retries, device=args.device,
-                               precision=args.precision, on_result=show)
+                               precision=args.precision, on_result=show, batched=args.batched)
     except KeyboardInterrupt:
         return _fail("ensemble interrupted: the members complete so far are kept (summary.json each); rerun the "
                      "same command to continue (complete members are skipped)", status=128 + signal.SIGINT)

@@ -33,13 +33,17 @@ that member alone; then ``summary.json``, written last, and the maps; ``error.tx
 failed), ``report.json`` (what happened to each member) and ``aggregate/`` (warpflow.aggregate).
 
 Execution goes through `run_batch`, the single entry point for a group of members on one grid
-(serially in this process, or as one Dask task per batch with ``workers`` / ``scheduler``). Dask
-is optional and imported only inside `run_ensemble`: ``import warpflow.ensemble`` does not load it.
+(serially in this process, or as one Dask task per batch with ``workers`` / ``scheduler``); the
+members of a batch that differ only in physics parameters, release and run length are stepped
+together in the same kernel launches (`warpflow.batched`, docs/ENSEMBLES.md "Batched members").
+Dask is optional and imported only inside `run_ensemble`: ``import warpflow.ensemble`` does not
+load it.
 """
 
 from __future__ import annotations
 
 import csv
+import functools
 import io
 import json
 import math
@@ -552,10 +556,11 @@ def member_complete(member: Member) -> bool:
 
 
 def run_member(scene: Scene, outdir, *, maps: Iterable[str] | None = None, device: str = "cpu",
-               precision: str | None = None, log=None) -> dict:
+               precision: str | None = None, log=None, stepped=None) -> dict:
     """Run one member into ``outdir`` (`warpflow.outputs.run_to_directory`): scene.toml, the maps
     of ``maps`` (default: the scene's ``output.maps``) and summary.json, written last. Returns the
-    summary dict; errors propagate (`run_batch` records them)."""
+    summary dict; errors propagate (`run_batch` records them). ``stepped``: the member was
+    stepped in a batch (`warpflow.batched.step_members`); only its outputs are written."""
     from .outputs import run_to_directory
 
     if maps is not None:
@@ -563,7 +568,7 @@ def run_member(scene: Scene, outdir, *, maps: Iterable[str] | None = None, devic
         scene = parse_scene(scene.to_dict(), overrides=[f"output.maps=[{','.join(json.dumps(n) for n in names)}]"],
                             source=scene.source)
     return run_to_directory(scene, outdir, device=device, precision=precision, progress="never",
-                            log=log or _stderr_log)
+                            log=log or _stderr_log, stepped=stepped)
 
 
 def _stderr_log(*args, file=None, **kwargs):
@@ -603,7 +608,7 @@ def write_member_error(member: Member, text: str) -> None:
 
 
 def run_batch(members: Sequence[Member], *, device: str = "cpu", precision: str | None = None,
-              runner: Callable[..., dict] | None = None, log=None) -> list[dict]:
+              runner: Callable[..., dict] | None = None, log=None, batched: bool = True) -> list[dict]:
     """Run a batch of members: the single entry point through which every member runs, serially
     or inside a Dask task. Returns one result dict per member: ``status`` "done", "skipped"
     (already complete) or "failed" (``error`` holds the message, also in error.txt; a failure
@@ -611,41 +616,107 @@ def run_batch(members: Sequence[Member], *, device: str = "cpu", precision: str 
     (the distinct UserWarning messages of the run, e.g. a DEM without CRS, for the caller to
     show once).
 
-    Today the members run one after another through ``runner`` (default `run_member`). The
-    members of a batch made by `plan_batches` share one grid and kernel specialisation
-    (`batch_key`), so a batched device path (several members stepped together in one solver)
-    goes here, in place of the loop, and nothing else has to change.
+    With ``batched`` (default) and the default runner, the unfinished members that can share
+    one batch (`warpflow.batched.batch_group_key`: the same grid, model, kernel specialisation
+    and [numerics], no snapshots; they may differ in physics parameters, release and run length)
+    are stepped together on the device (`warpflow.batched.step_members`: each member keeps its
+    own dt, and its results are bitwise those of its own run), then each writes its maps and
+    summary.json as a member run alone does; ``batch`` in its result says with how many. The
+    others (two-phase models, members with snapshots, a group of one, ``batched=False`` or a
+    ``runner`` of the caller's) run one after another through ``runner`` (default `run_member`).
+    If the batch as a whole fails (device memory, a bug), its members run one after another
+    instead, and a member that cannot be set up or turns non-finite in the batch runs alone, so
+    that every failure is reported with the member's own message.
     """
-    runner = runner or run_member
-    user_errors = _user_error_types()
-    results = []
+    todo = []
+    results: dict[str, dict] = {}
     for member in members:
         if member_complete(member):
-            results.append(_member_result(member, "skipped", wall_time_s=0.0))
+            results[member.name] = _member_result(member, "skipped", wall_time_s=0.0)
             continue
         (member.outdir / "error.txt").unlink(missing_ok=True)
-        t0 = time.perf_counter()
-        with warnings.catch_warnings(record=True) as caught:  # passed on once, not once per member
-            warnings.simplefilter("always", UserWarning)
-            try:
-                summary = runner(member.scene, member.outdir, maps=None, device=device, precision=precision, log=log)
-                error = None
-            except user_errors as exc:
-                error = f"{type(exc).__name__}: {exc}"
-            except Exception as exc:  # a bug, kept with its traceback; the other members go on
-                error = f"{type(exc).__name__}: {exc}\n\n{traceback.format_exc()}"
-        messages = list(dict.fromkeys(str(w.message) for w in caught if issubclass(w.category, UserWarning)))
-        if error is not None:
-            write_member_error(member, error)
-            results.append(_member_result(member, "failed", error=error, wall_time_s=time.perf_counter() - t0,
-                                          warnings=messages))
-            continue
-        footprint = summary.get("extra", {}).get("footprint") or {}
-        results.append(_member_result(
-            member, "done", wall_time_s=time.perf_counter() - t0, warnings=messages, steps=summary.get("steps"),
-            runout_length=footprint.get("runout_length"), affected_area=footprint.get("affected_area"),
-            deposit_volume=footprint.get("deposit_volume")))
-    return results
+        todo.append(member)
+    stepped: dict[str, Any] = {}
+    notes: dict[str, str] = {}
+    if batched and runner is None:
+        for group in batch_groups(todo, precision):
+            stepped.update(_step_group(group, device, precision, notes))
+    for member in todo:
+        results[member.name] = _run_member_result(member, runner or run_member, stepped.get(member.name),
+                                                  notes.get(member.name), device=device, precision=precision, log=log)
+    return [results[m.name] for m in members]
+
+
+def batch_groups(members: Sequence[Member], precision: str | None = None) -> list[list[Member]]:
+    """The groups of two or more members that can be stepped as one batch
+    (`warpflow.batched.batch_group_key`), in design order."""
+    from .batched import batch_group_key
+
+    groups: dict[str, list[Member]] = {}
+    for m in members:
+        key = batch_group_key(m.scene, precision)
+        if key is not None:
+            groups.setdefault(key, []).append(m)
+    return [group for group in groups.values() if len(group) > 1]
+
+
+def _step_group(group: Sequence[Member], device: str, precision: str | None, notes: dict[str, str]) -> dict:
+    """Step one group as a batch; {member name: SteppedMember} for the members that finished in
+    it. A batch that fails as a whole leaves a note for each member, which then runs alone."""
+    from .batched import step_members
+
+    t0 = time.perf_counter()
+    with warnings.catch_warnings():  # the members' own runs report their warnings (DEM without CRS, ...)
+        warnings.simplefilter("ignore", UserWarning)
+        try:
+            outcomes = step_members([m.scene for m in group], device=device, precision=precision)
+        except Exception as exc:  # the batch as a whole: its members run one after another
+            first = f"{type(exc).__name__}: {exc}".strip().splitlines()[0]
+            note = (f"stepping {len(group)} members ({group[0].name} ... {group[-1].name}) as one batch failed "
+                    f"({first}); they ran one after another")
+            for m in group:
+                notes[m.name] = note
+            return {}
+    elapsed = time.perf_counter() - t0
+    done = {m.name: o for m, o in zip(group, outcomes) if o is not None}
+    for o in done.values():  # its share of the whole batch's wall time, setup included
+        o.summary_extra["batch"]["wall_time_share"] = elapsed / len(group)
+    return done
+
+
+def _run_member_result(member: Member, runner: Callable[..., dict], stepped, note: str | None, *, device: str,
+                       precision: str | None, log) -> dict:
+    """Run (or, if ``stepped``, write the outputs of) one member and turn the outcome into its result."""
+    user_errors = _user_error_types()
+    t0 = time.perf_counter()
+    extra = {"stepped": stepped} if stepped is not None else {}
+    with warnings.catch_warnings(record=True) as caught:  # passed on once, not once per member
+        warnings.simplefilter("always", UserWarning)
+        try:
+            summary = runner(member.scene, member.outdir, maps=None, device=device, precision=precision, log=log,
+                             **extra)
+            error = None
+        except user_errors as exc:
+            error = f"{type(exc).__name__}: {exc}"
+        except Exception as exc:  # a bug, kept with its traceback; the other members go on
+            error = f"{type(exc).__name__}: {exc}\n\n{traceback.format_exc()}"
+    messages = list(dict.fromkeys(str(w.message) for w in caught if issubclass(w.category, UserWarning)))
+    if note:
+        messages.append(note)
+    wall = time.perf_counter() - t0
+    batch = {}
+    if stepped is not None:
+        info = stepped.summary_extra["batch"]
+        wall += info["wall_time_share"]
+        batch = {"batch": info["members"]}
+    if error is not None:
+        write_member_error(member, error)
+        return _member_result(member, "failed", error=error, wall_time_s=wall, warnings=messages, **batch)
+    footprint = summary.get("extra", {}).get("footprint") or {}
+    return _member_result(
+        member, "done", wall_time_s=wall, warnings=messages, steps=summary.get("steps"),
+        runout_length=footprint.get("runout_length"), affected_area=footprint.get("affected_area"),
+        deposit_volume=footprint.get("deposit_volume"), **batch)
 
 
 def batch_key(scene: Scene) -> str:
@@ -655,33 +726,45 @@ def batch_key(scene: Scene) -> str:
                       sort_keys=True, default=str)
 
 
-def plan_batches(members: Sequence[Member], batch_size: int = 1) -> list[list[Member]]:
-    """Members grouped by `batch_key`, in design order, cut into batches of at most ``batch_size``."""
-    if batch_size < 1:
+def plan_batches(members: Sequence[Member], batch_size: int | None = 1, workers: int = 1) -> list[list[Member]]:
+    """Members grouped by `batch_key`, in design order, cut into batches of at most ``batch_size``;
+    ``batch_size=None`` deals each group out to ``workers`` batches (one per worker: the most
+    members stepped together, `run_batch`), member k to batch k mod ``workers``, so that a factor
+    that varies along the design (and with it the members' step counts) is spread evenly."""
+    if batch_size is not None and batch_size < 1:
         raise EnsembleError(f"--batch-size {batch_size}; allowed: an integer >= 1")
     groups: dict[str, list[Member]] = {}
     for m in members:
         groups.setdefault(batch_key(m.scene), []).append(m)
-    return [group[k:k + batch_size] for group in groups.values() for k in range(0, len(group), batch_size)]
+    out = []
+    for group in groups.values():
+        if batch_size is None:
+            n = max(1, min(workers, len(group)))
+            out += [group[k::n] for k in range(n)]
+        else:
+            out += [group[k:k + batch_size] for k in range(0, len(group), batch_size)]
+    return out
 
 
 #: Set in a Dask worker process by `warpflow.ensemble_dask.PinDevice`: the device its members use.
 WORKER_DEVICE: str | None = None
 
 
-def _batch_task(members: Sequence[Member], device: str, precision: str | None, runner) -> list[dict]:
+def _batch_task(members: Sequence[Member], device: str, precision: str | None, runner, batched: bool = True
+                ) -> list[dict]:
     """A Dask task: one batch on this worker's device (the pinned GPU, if any)."""
     import socket
 
-    results = run_batch(members, device=WORKER_DEVICE or device, precision=precision, runner=runner)
+    results = run_batch(members, device=WORKER_DEVICE or device, precision=precision, runner=runner,
+                        batched=batched)
     where = f"{socket.gethostname()}:{os.getpid()}"
     return [{**r, "worker": where, "device": WORKER_DEVICE or device} for r in results]
 
 
 def run_ensemble(members: Sequence[Member], *, workers: int | None = None, scheduler: str | None = None,
-                 gpus: Sequence[int] | None = None, batch_size: int = 1, retries: int = 2, device: str = "cpu",
-                 precision: str | None = None, runner: Callable[..., dict] | None = None,
-                 on_result: Callable[[dict], None] | None = None) -> list[dict]:
+                 gpus: Sequence[int] | None = None, batch_size: int | None = None, retries: int = 2,
+                 device: str = "cpu", precision: str | None = None, runner: Callable[..., dict] | None = None,
+                 on_result: Callable[[dict], None] | None = None, batched: bool = True) -> list[dict]:
     """Run every member; returns their results (see `run_batch`) in design order.
 
     Without ``workers`` and ``scheduler`` the batches run one after another in this process.
@@ -691,11 +774,18 @@ def run_ensemble(members: Sequence[Member], *, workers: int | None = None, sched
     allowed-failures; also distributed's ``retries=`` for errors outside the members). ``gpus``
     pins worker k to ``cuda:gpus[k % len(gpus)]`` (k: the trailing number of the worker's name,
     see `warpflow.ensemble_dask.PinDevice`). ``on_result`` is called with each result as it
-    arrives (members write their own files as they finish)."""
-    batches = plan_batches(members, batch_size)
+    arrives (members write their own files as they finish).
+
+    ``batch_size`` members at most per batch; None (default): one batch per grid serially, and
+    one per worker on Dask (`plan_batches`). ``batched``: step the members of a batch together
+    where they can be (`run_batch`); False runs them one after another."""
     results: dict[str, dict] = {}
+    complete_before = {m.name for m in members if member_complete(m)}
 
     def record(result: dict) -> None:
+        if result["status"] == "skipped" and result["member"] not in complete_before:
+            # completed in this run by an earlier attempt of its task (whose worker then died)
+            result = {**result, "status": "done", "wall_time_s": None}
         results[result["member"]] = result
         if on_result is not None:
             on_result(result)
@@ -704,8 +794,8 @@ def run_ensemble(members: Sequence[Member], *, workers: int | None = None, sched
         if gpus:
             raise EnsembleError("--gpus needs --workers N or --scheduler ADDRESS (one GPU per worker); allowed: "
                                 "--device cuda:K for a serial ensemble on one GPU")
-        for batch in batches:
-            for result in run_batch(batch, device=device, precision=precision, runner=runner):
+        for batch in plan_batches(members, batch_size):
+            for result in run_batch(batch, device=device, precision=precision, runner=runner, batched=batched):
                 record(result)
     else:
         try:
@@ -713,8 +803,10 @@ def run_ensemble(members: Sequence[Member], *, workers: int | None = None, sched
         except ImportError as exc:
             raise EnsembleError(f"--workers / --scheduler need Dask ({exc}); allowed: install it with "
                                 "pip install 'warpflow[ensemble]', or run serially without --workers") from None
-        run_batches_on_dask(batches, _batch_task, record, workers=workers, scheduler=scheduler, gpus=gpus,
-                            retries=retries, device=device, precision=precision, runner=runner)
+        run_batches_on_dask(lambda n: plan_batches(members, batch_size, workers=n),
+                            functools.partial(_batch_task, batched=batched), record, workers=workers,
+                            scheduler=scheduler, gpus=gpus, retries=retries, device=device, precision=precision,
+                            runner=runner)
     return [results[m.name] for m in members if m.name in results]
 
 
@@ -753,4 +845,5 @@ def result_line(result: dict) -> str:
     wall = result.get("wall_time_s")
     return (f"{result['member']} ({params}): done"
             + (f" in {wall:.3g} s" if wall is not None else "")
+            + (f" (stepped with {result['batch'] - 1} other members)" if result.get("batch") else "")
             + (f", runout {runout:.5g} m" if runout is not None else ""))

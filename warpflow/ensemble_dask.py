@@ -65,14 +65,17 @@ def _connect(workers: int | None, scheduler: str | None, retries: int):
     return Client(cluster), cluster
 
 
-def run_batches_on_dask(batches: Sequence[Sequence], task: Callable, record: Callable[[dict], None], *,
-                        workers: int | None, scheduler: str | None, gpus: Sequence[int] | None, retries: int,
-                        device: str, precision: str | None, runner) -> None:
+def run_batches_on_dask(batches: Sequence[Sequence] | Callable[[int], Sequence[Sequence]], task: Callable,
+                        record: Callable[[dict], None], *, workers: int | None, scheduler: str | None,
+                        gpus: Sequence[int] | None, retries: int, device: str, precision: str | None, runner) -> None:
     """Submit one ``task(batch, device, precision, runner)`` per batch and ``record`` every member
     result as its task finishes; a task that fails as a whole (its workers kept dying) gives
-    failed results for its unfinished members."""
+    failed results for its unfinished members. ``batches`` may be a function of the number of
+    workers (those connected at the start)."""
     client, cluster = _connect(workers, scheduler, retries)
     try:
+        if callable(batches):
+            batches = batches(max(1, len(client.scheduler_info().get("workers", {}))))
         if gpus:
             client.register_plugin(PinDevice(gpus), name="warpflow-pin-device")
         token = uuid.uuid4().hex[:8]

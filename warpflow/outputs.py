@@ -215,8 +215,13 @@ RESUME_FIXED_KEYS = ("physics.model", "numerics.integrator", "output.fields", "o
 
 def run_to_directory(scene: Scene, outdir, *, device: str = "cpu", precision: str | None = None,
                      progress: str | None = None, log=print, resume: bool = False,
-                     handle_signals: bool = False) -> dict:
+                     handle_signals: bool = False, stepped=None) -> dict:
     """Run ``scene`` and write all outputs into ``outdir``; returns the summary dict.
+
+    ``stepped``: the run was already stepped elsewhere, as a member of a batch
+    (`warpflow.batched.SteppedMember`, a scene without snapshots): its final solver state, step
+    count and stop reason are restored instead of running, and the outputs are written as for a
+    run of its own (summary.json also says ``extra.batch``).
 
     ``resume``: continue from the newest checkpoint in ``outdir/checkpoints`` (restores the
     solver, step, time and hazard maxima; appends to snapshots.h5). ``handle_signals``:
@@ -234,6 +239,8 @@ def run_to_directory(scene: Scene, outdir, *, device: str = "cpu", precision: st
     with _writing(out / "scene.toml", "writing"):  # the complete scene of this run, every key
         (out / "scene.toml").write_text(scene.to_toml(), encoding="utf-8")
     precision = str(precision or scene.numerics.precision)
+    if stepped is not None and (resume or scene.output.snapshots):
+        raise ValueError("run_to_directory: stepped= is for a batch member without snapshots, not a resumed run")
     restart = _resume_point(out, scene, precision, device, log) if resume else None
     sim = Simulation(scene, device=device, precision=precision, terrain=terrain, release_depth=release_depth)
     sim.solver.track_maxima(scene.output.arrival_threshold)
@@ -294,7 +301,7 @@ def run_to_directory(scene: Scene, outdir, *, device: str = "cpu", precision: st
     guard = stop_on_signals(sim) if handle_signals else nullcontext([])
     try:
         with guard as received:
-            stats = sim.run()
+            stats = sim.run() if stepped is None else _restore_stepped(sim, stepped)
     except SimulationError as exc:
         raise SimulationError(f"{exc}. {_save_last_good(sim, last_good, checkpointer)}") from None
     finally:
@@ -345,12 +352,23 @@ def run_to_directory(scene: Scene, outdir, *, device: str = "cpu", precision: st
             "resumed_from": resumed_from,
             "footprint": footprint_summary(maxima["max_depth"], final_depth, sim.terrain,
                                            scene.output.arrival_threshold, release_depth),
+            **(stepped.summary_extra if stepped is not None else {}),
         },
     )
     with _writing(out / "summary.json", "writing"):
         summary.write(out / "summary.json")
     remove_checkpoints(checkpoint_dir(out))  # the run is complete: nothing left to resume
     return summary.to_dict()
+
+
+def _restore_stepped(sim: Simulation, stepped):
+    """A run stepped as a batch member: its final state, step count and wall time, as `sim.run`
+    would have left them (`warpflow.batched.step_members`)."""
+    from .simulation import RunStats
+
+    sim.restore_state({"solver": stepped.state, "step": stepped.steps, "wall_time": stepped.wall_time,
+                       "released_volume": sim.released_volume})
+    return RunStats(stepped.steps, sim.time, stepped.wall_time, sim.grid.nx * sim.grid.ny, stepped.stop_reason)
 
 
 def _save_last_good(sim: Simulation, last_good: LastGoodState, checkpointer: Checkpointer) -> str:

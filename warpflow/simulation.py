@@ -141,17 +141,31 @@ def check_release(scene: Scene, terrain: dem.Terrain, depth: np.ndarray) -> None
 
 def make_solver(scene: Scene, terrain: dem.Terrain, device: str, precision: str):
     """The compiled specialisation the scene requires, and nothing more."""
-    from .kernels.single_phase import SinglePhaseOptions
-    from .solver import Boundaries, SinglePhaseParameters, SinglePhaseSolver
+    from .solver import SinglePhaseSolver
 
-    ph, nm = scene.physics, scene.numerics
-    model = str(ph.model)
+    model = str(scene.physics.model)
     if model in (Model.TWO_PHASE, Model.FULL):
         return make_two_phase_solver(scene, terrain, device, precision)
     if model not in (Model.GRANULAR, Model.FLUID):
         raise SceneError(
             f"physics.model = {model!r} is not available in this version; allowed: granular, fluid, two_phase, full"
         )
+    options, parameters, walls = single_phase_setup(scene, precision)
+    nm = scene.numerics
+    g = terrain.grid
+    return SinglePhaseSolver(terrain.z, g.dx, g.dy, options, parameters, walls, str(nm.integrator), device,
+                             threads=cpu_threads(nm.cpu_threads), active_region=nm.active_region)
+
+
+def single_phase_setup(scene: Scene, precision: str):
+    """(SinglePhaseOptions, SinglePhaseParameters, Boundaries) of a granular or fluid scene: the
+    kernel specialisation, the physical parameters and the walls (`make_solver`, and the batched
+    members of warpflow/batched.py)."""
+    from .kernels.single_phase import SinglePhaseOptions
+    from .solver import Boundaries, SinglePhaseParameters
+
+    ph, nm = scene.physics, scene.numerics
+    model = str(ph.model)
     options = SinglePhaseOptions(
         precision=precision, model=model, limiter=str(nm.limiter), theta=float(nm.theta),
         flux=str(nm.flux), curvature=bool(ph.curvature), pressure_form=str(ph.pressure_form),
@@ -167,9 +181,7 @@ def make_solver(scene: Scene, terrain: dem.Terrain, device: str, precision: str)
         curvature_cap=ph.curvature_cap,
     )
     walls = Boundaries(*(str(getattr(nm, f"boundary_{s}")) == "wall" for s in ("west", "east", "south", "north")))
-    g = terrain.grid
-    return SinglePhaseSolver(terrain.z, g.dx, g.dy, options, parameters, walls, str(nm.integrator), device,
-                             threads=cpu_threads(nm.cpu_threads), active_region=nm.active_region)
+    return options, parameters, walls
 
 
 def make_two_phase_solver(scene: Scene, terrain: dem.Terrain, device: str, precision: str):

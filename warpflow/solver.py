@@ -123,6 +123,38 @@ def bed_geometry(z: np.ndarray, dx: float, dy: float, boundaries: "Boundaries | 
     }
 
 
+def kernel_params(kernels, options, parameters: SinglePhaseParameters, dx: float, dy: float,
+                  boundaries: Boundaries):
+    """The kernels' Params struct of one grid (one batch member) from the physical parameters."""
+    import warp as wp
+
+    from .kernels.single_phase import earth_pressure_coefficients
+
+    k_act, k_pass = earth_pressure_coefficients(parameters.internal_friction_deg,
+                                                parameters.basal_friction_deg) \
+        if options.earth_pressure == "savage_hutter" else (1.0, 1.0)
+    k_hydro = parameters.earth_pressure
+    p = kernels.Params()
+    r = kernels.real
+    p.inv_dx = r(1.0 / dx)
+    p.inv_dy = r(1.0 / dy)
+    p.gravity = r(parameters.gravity)
+    p.earth_pressure = r(k_hydro)
+    p.k_active = r(k_act)
+    p.k_passive = r(k_pass)
+    p.k_speed = r(max(k_act, k_pass) if options.earth_pressure == "savage_hutter" else k_hydro)
+    p.tan_basal = r(math.tan(math.radians(parameters.basal_friction_deg)))
+    p.dry_depth = r(parameters.dry_depth)
+    p.desing_depth = r(parameters.desingularisation_depth)
+    p.desing_depth4 = r(parameters.desingularisation_depth ** 4)
+    p.manning_g_n2 = r(parameters.gravity * parameters.manning_n ** 2)
+    p.navier_k = r(parameters.navier_k)
+    p.curvature_cap = r(parameters.curvature_cap)
+    p.open_sides = wp.types.vector(length=4, dtype=wp.int32)(
+        *(0 if wall else 1 for wall in (boundaries.west, boundaries.east, boundaries.south, boundaries.north)))
+    return p
+
+
 class SinglePhaseSolver:
     """Dry granular or fluid model on one grid; see kernels/single_phase.py for the scheme."""
 
@@ -134,7 +166,7 @@ class SinglePhaseSolver:
         from ._warp import init_warp
         from .kernels.single_phase import FACE_COMPONENTS
         from .kernels.single_phase import GHOST as KG
-        from .kernels.single_phase import build_single_phase, earth_pressure_coefficients
+        from .kernels.single_phase import build_single_phase
 
         assert KG == GHOST
         wp = init_warp()
@@ -196,29 +228,7 @@ class SinglePhaseSolver:
             wp.load_module(clock, device=self.device)
             wp.load_module(self.kernels.update.module, device=self.device)
 
-        k_act, k_pass = earth_pressure_coefficients(parameters.internal_friction_deg,
-                                                    parameters.basal_friction_deg) \
-            if options.earth_pressure == "savage_hutter" else (1.0, 1.0)
-        k_hydro = parameters.earth_pressure
-        p = self.kernels.Params()
-        r = self.real
-        p.inv_dx = r(1.0 / self.dx)
-        p.inv_dy = r(1.0 / self.dy)
-        p.gravity = r(parameters.gravity)
-        p.earth_pressure = r(k_hydro)
-        p.k_active = r(k_act)
-        p.k_passive = r(k_pass)
-        p.k_speed = r(max(k_act, k_pass) if options.earth_pressure == "savage_hutter" else k_hydro)
-        p.tan_basal = r(math.tan(math.radians(parameters.basal_friction_deg)))
-        p.dry_depth = r(parameters.dry_depth)
-        p.desing_depth = r(parameters.desingularisation_depth)
-        p.desing_depth4 = r(parameters.desingularisation_depth ** 4)
-        p.manning_g_n2 = r(parameters.gravity * parameters.manning_n ** 2)
-        p.navier_k = r(parameters.navier_k)
-        p.curvature_cap = r(parameters.curvature_cap)
-        p.open_sides = wp.types.vector(length=4, dtype=wp.int32)(
-            *(0 if wall else 1 for wall in (boundaries.west, boundaries.east, boundaries.south, boundaries.north)))
-        self.params = p
+        self.params = kernel_params(self.kernels, options, parameters, self.dx, self.dy, boundaries)
 
     # ------------------------------------------------------------------ state in / out
 
