@@ -799,6 +799,14 @@ def _build(opt: SinglePhaseOptions):
                 mx_new = real(0.0)
             if margin_y or (north == real(0.0) and south == real(0.0)):
                 my_new = real(0.0)
+            # a blocked face (one face of a direction out of reach, e.g. a dry neighbour whose
+            # surface stands above the cell's face level) passes no mass and, at zero face depth,
+            # no pressure: a velocity towards it would be kept, and driven, while the cell stays
+            # put; the impact is inelastic (BUG-10, found in the two-phase kernel on Colima)
+            if (mx_new > real(0.0) and east == real(0.0)) or (mx_new < real(0.0) and west == real(0.0)):
+                mx_new = real(0.0)
+            if (my_new > real(0.0) and north == real(0.0)) or (my_new < real(0.0) and south == real(0.0)):
+                my_new = real(0.0)
         if q_new < p.dry_depth * jac0:
             mx_new = real(0.0)
             my_new = real(0.0)

@@ -179,8 +179,11 @@ def test_pure_fluid_is_the_single_phase_fluid_scheme():
 def test_pure_fluid_dam_break_matches_the_single_phase_fluid():
     """The same reduction on a dry-bed dam break over a bump; with the single-phase velocity bound
     and its thin-film rules differing (docs/MODEL_NOTES.md) the stated tolerance is 1% of the
-    depth in L1 and the front (last cell with h > 1e-3) within one cell (measured: L1 0.38 %, the
-    fronts' cells 36 and 37, the single-phase front cell at 9.5e-4 m, just under the threshold)."""
+    depth in L1 and the front (last cell with h > 1e-3) within one cell, past the bump's crest at
+    x = 3.5 (measured: both fronts in cell 35, centre x = 3.55; a cell or two further before both kernels
+    stopped momentum towards blocked faces, BUG-10: the front now loses its momentum where it meets
+    a dry cell above its surface on the bump's upslope side, instead of keeping it until the
+    surface rises)."""
     z, h, dx = dam_break_bed()
     one, two = _fluid_pair(z, h, dx, WALLS)
     while one.time < 1.5:
@@ -190,7 +193,8 @@ def test_pure_fluid_dam_break_matches_the_single_phase_fluid():
     h1, h2 = one.depth(), two.depth()
     assert np.abs(h2 - h1).sum() < 0.01 * h1.sum()
     front = [np.flatnonzero(d[1] > 1e-3).max() for d in (h1, h2)]
-    assert abs(front[0] - front[1]) <= 1 and min(front) > 35  # the front passed the bump crest at x = 3.5
+    x_front = (np.array(front) + 0.5) * dx  # cell centres
+    assert abs(front[0] - front[1]) <= 1 and x_front.min() > 3.5  # the front passed the bump crest at x = 3.5
 
 
 @pytest.mark.parametrize("level", ["pore", "hypo", "full"])
