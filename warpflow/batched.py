@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .solver import GHOST, MAX_BANDS, MIN_BAND_CELLS, RK_STAGES, Boundaries, SinglePhaseParameters, bed_geometry, \
-    kernel_params
+    init_launch_settings, kernel_params
 
 #: Largest number of cells (members x grid) stepped in one batch; larger groups are split.
 MAX_BATCH_CELLS = 1 << 24
@@ -114,16 +114,7 @@ class BatchedSinglePhaseSolver:
         self._regions_now = None
         self.max_depth = None
         self.batch_steps = 0  # steps of the batch (each member's own count is step_count)
-        self.threads = max(1, int(threads)) if self.device.is_cpu else 1
-        self._pool = None
-        if self.threads > 1:
-            from concurrent.futures import ThreadPoolExecutor
-
-            self._pool = ThreadPoolExecutor(max_workers=self.threads, thread_name_prefix="warpflow-band")
-        self.active_region = bool(active_region)
-        self.region_refresh = 8 if self.device.is_cpu else 32
-        self.use_graphs = True
-        self._graphs = {}
+        init_launch_settings(self, threads, active_region)
         if self.device.is_cuda:  # graph capture needs every module loaded beforehand
             from .kernels import clock
 

@@ -155,6 +155,22 @@ def kernel_params(kernels, options, parameters: SinglePhaseParameters, dx: float
     return p
 
 
+def init_launch_settings(solver, threads: int, active_region: bool) -> None:
+    """How a solver launches (shared by SinglePhaseSolver, TwoPhaseSolver and BatchedSolver):
+    CPU worker threads for row bands (Warp releases the GIL during a CPU launch), the active
+    region and how often it is recomputed, and the CUDA graphs of replayed steps."""
+    solver.threads = max(1, int(threads)) if solver.device.is_cpu else 1
+    solver._pool = None
+    if solver.threads > 1:
+        from concurrent.futures import ThreadPoolExecutor
+
+        solver._pool = ThreadPoolExecutor(max_workers=solver.threads, thread_name_prefix="warpflow-band")
+    solver.active_region = bool(active_region)
+    solver.region_refresh = 8 if solver.device.is_cpu else 32
+    solver.use_graphs = True
+    solver._graphs = {}
+
+
 class SinglePhaseSolver:
     """Dry granular or fluid model on one grid; see kernels/single_phase.py for the scheme."""
 
@@ -211,16 +227,7 @@ class SinglePhaseSolver:
         self.negative_mass = wp.zeros(MAX_BANDS, dtype=wp.float64, device=self.device)
         self.step_count = wp.zeros(1, dtype=wp.int64, device=self.device)
         self.max_depth = None
-        self.threads = max(1, int(threads)) if self.device.is_cpu else 1
-        self._pool = None
-        if self.threads > 1:
-            from concurrent.futures import ThreadPoolExecutor
-
-            self._pool = ThreadPoolExecutor(max_workers=self.threads, thread_name_prefix="warpflow-band")
-        self.active_region = bool(active_region)
-        self.region_refresh = 8 if self.device.is_cpu else 32
-        self.use_graphs = True
-        self._graphs = {}
+        init_launch_settings(self, threads, active_region)
         self._bounds = wp.zeros(4, dtype=wp.int32, device=self.device)
         if self.device.is_cuda:  # graph capture needs every module loaded beforehand
             from .kernels import clock

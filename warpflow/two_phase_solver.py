@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .solver import GHOST, MAX_BANDS, RK_STAGES, Boundaries, SinglePhaseSolver, bed_geometry
+from .solver import GHOST, MAX_BANDS, RK_STAGES, Boundaries, SinglePhaseSolver, bed_geometry, init_launch_settings
 
 
 @dataclass(frozen=True)
@@ -147,16 +147,7 @@ class TwoPhaseSolver:
         self.max_nu = wp.zeros(MAX_BANDS, dtype=self.real, device=self.device)
         self.step_count = wp.zeros(1, dtype=wp.int64, device=self.device)
         self.max_depth = None
-        self.threads = max(1, int(threads)) if self.device.is_cpu else 1
-        self._pool = None
-        if self.threads > 1:
-            from concurrent.futures import ThreadPoolExecutor
-
-            self._pool = ThreadPoolExecutor(max_workers=self.threads, thread_name_prefix="warpflow-band")
-        self.active_region = bool(active_region)
-        self.region_refresh = 8 if self.device.is_cpu else 32
-        self.use_graphs = True
-        self._graphs = {}
+        init_launch_settings(self, threads, active_region)
         self._bounds = wp.zeros(4, dtype=wp.int32, device=self.device)
 
         r = self.real
