@@ -35,8 +35,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .solver import GHOST, MAX_BANDS, MIN_BAND_CELLS, RK_STAGES, Boundaries, SinglePhaseParameters, bed_geometry, \
-    init_launch_settings, kernel_params
+from .solver import GHOST, MAX_BANDS, MIN_BAND_CELLS, RK_STAGES, Boundaries, SinglePhaseParameters, \
+    SinglePhaseSolver, bed_geometry, init_launch_settings, kernel_params
 
 #: Largest number of cells (members x grid) stepped in one batch; larger groups are split.
 MAX_BATCH_CELLS = 1 << 24
@@ -327,47 +327,26 @@ class BatchedSinglePhaseSolver:
             f.result()
 
     def _step_launches(self, region):
-        """One Runge-Kutta step of every member, restricted to ``region`` (rows within a member)."""
+        """One Runge-Kutta step of every member, restricted to ``region`` (rows within a member):
+        the single-phase step's launches with the member axis in front (the hooks below)."""
+        SinglePhaseSolver._step_launches(self, region)
+        self.batch_steps += 1
+
+    def _clock_launch(self):
+        """One clock per member: its own dt, time, target and step count."""
         from .kernels.clock import choose_dt_members
 
-        k = self.kernels
-        g = self.geometry
-        n = self.members
         prm = self.parameters[0]
-        r0, r1, c0, c1 = region
-        self._phase([(choose_dt_members, n, [self.speed_max, self.time_arr, self.target_arr,
-                                             self.wp.float64(prm.cfl), self.wp.float64(prm.max_dt), self.dt_arr,
-                                             self.step_count])])
-        stages = RK_STAGES[self.integrator]
-        plan = [(0, 0, 1), (1, 0, 0)] if self.integrator == "rk2" else [(0, 0, 1), (1, 0, 2), (2, 0, 0)]
-        bands = self._bands(r0, r1, c0, c1)
-        for s, ((a, b), (src, base, dst)) in enumerate(zip(stages, plan)):
-            last = s == len(stages) - 1
-            bi, bb, bo = self._buffers[src], self._buffers[base], self._buffers[dst]
-            self._phase([(k.face_x, (n, b1 - b0, c1 - c0 + 1), [
-                bi["q"], bi["mx"], bi["my"], self._static[src], g["zx"], g["zy"], g["d_west"], g["d_east"],
-                self.batch, self.faces_x, b0, c0]) for b0, b1 in bands])
-            self._phase([(k.face_y, (n, b1 - b0 + (b1 == r1), c1 - c0), [
-                bi["q"], bi["mx"], bi["my"], self._static[src], g["zx"], g["zy"], g["d_south"], g["d_north"],
-                self.batch, self.faces_y, b0, c0]) for b0, b1 in bands])
-            self._phase([(k.drain, (n, b1 - b0, c1 - c0), [
-                bi["q"], self.faces_x, self.faces_y, self.dt_arr, self.batch, self.theta, b0, c0])
-                for b0, b1 in bands])
-            self._phase([(k.update, (n, b1 - b0, c1 - c0), [
-                bi["q"], bi["mx"], bi["my"], self._static[src], bb["q"], bb["mx"], bb["my"],
-                self.faces_x, self.faces_y, self.theta,
-                g["zx"], g["zy"], g["zxx"], g["zxy"], g["zyy"],
-                self.dt_arr, self.real(a), self.real(b), self.batch,
-                bo["q"], bo["mx"], bo["my"], self._static[dst],
-                self.speed_max, int(last), self.negative_count, self.negative_mass, b0, c0, slot])
-                for slot, (b0, b1) in enumerate(bands)])
-            self._fill_ghosts(dst)
-        if self.max_depth is not None:
-            st = self.state
-            self._phase([(k.accumulate_maxima, (n, b1 - b0, c1 - c0), [
-                st["q"], st["mx"], st["my"], g["zx"], g["zy"], self.batch, self.time_arr, self.arrival_depth,
-                self.max_depth, self.max_speed, self.arrival_time, b0, c0]) for b0, b1 in bands])
-        self.batch_steps += 1
+        return (choose_dt_members, self.members, [self.speed_max, self.time_arr, self.target_arr,
+                                                  self.wp.float64(prm.cfl), self.wp.float64(prm.max_dt),
+                                                  self.dt_arr, self.step_count])
+
+    def _launch_dim(self, *shape):
+        return (self.members,) + shape
+
+    @property
+    def _kernel_arg(self):
+        return self.batch
 
     def advance(self, targets, max_steps: int = 1 << 30) -> int:
         """Step every member towards its own target (one value, or one per member) until all

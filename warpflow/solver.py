@@ -431,43 +431,58 @@ class SinglePhaseSolver:
     def _step_launches(self, region):
         """All launches of one Runge-Kutta step restricted to ``region`` (cells outside are dry
         and stay dry, see `advance`)."""
-        from .kernels.clock import choose_dt
-
         k = self.kernels
         g = self.geometry
-        prm = self.parameters
         r0, r1, c0, c1 = region
-        self._phase([(choose_dt, 1, [self.speed_max, self.time_arr, self.target_arr, self.wp.float64(prm.cfl),
-                                    self.wp.float64(prm.max_dt), self.dt_arr, self.step_count])])
+        self._phase([self._clock_launch()])
+        dim = self._launch_dim
+        arg = self._kernel_arg
         stages = RK_STAGES[self.integrator]
         plan = [(0, 0, 1), (1, 0, 0)] if self.integrator == "rk2" else [(0, 0, 1), (1, 0, 2), (2, 0, 0)]
         bands = self._bands(r0, r1, c0, c1)
         for n, ((a, b), (src, base, dst)) in enumerate(zip(stages, plan)):
             last = n == len(stages) - 1
             bi, bb, bo = self._buffers[src], self._buffers[base], self._buffers[dst]
-            self._phase([(k.face_x, (b1 - b0, c1 - c0 + 1), [
+            self._phase([(k.face_x, dim(b1 - b0, c1 - c0 + 1), [
                 bi["q"], bi["mx"], bi["my"], self._static[src], g["zx"], g["zy"], g["d_west"], g["d_east"],
-                self.params, self.faces_x, b0, c0]) for b0, b1 in bands])
-            self._phase([(k.face_y, (b1 - b0 + (b1 == r1), c1 - c0), [
+                arg, self.faces_x, b0, c0]) for b0, b1 in bands])
+            self._phase([(k.face_y, dim(b1 - b0 + (b1 == r1), c1 - c0), [
                 bi["q"], bi["mx"], bi["my"], self._static[src], g["zx"], g["zy"], g["d_south"], g["d_north"],
-                self.params, self.faces_y, b0, c0]) for b0, b1 in bands])
-            self._phase([(k.drain, (b1 - b0, c1 - c0), [
-                bi["q"], self.faces_x, self.faces_y, self.dt_arr, self.params, self.theta, b0, c0])
+                arg, self.faces_y, b0, c0]) for b0, b1 in bands])
+            self._phase([(k.drain, dim(b1 - b0, c1 - c0), [
+                bi["q"], self.faces_x, self.faces_y, self.dt_arr, arg, self.theta, b0, c0])
                 for b0, b1 in bands])
-            self._phase([(k.update, (b1 - b0, c1 - c0), [
+            self._phase([(k.update, dim(b1 - b0, c1 - c0), [
                 bi["q"], bi["mx"], bi["my"], self._static[src], bb["q"], bb["mx"], bb["my"],
                 self.faces_x, self.faces_y, self.theta,
                 g["zx"], g["zy"], g["zxx"], g["zxy"], g["zyy"],
-                self.dt_arr, self.real(a), self.real(b), self.params,
+                self.dt_arr, self.real(a), self.real(b), arg,
                 bo["q"], bo["mx"], bo["my"], self._static[dst],
                 self.speed_max, int(last), self.negative_count, self.negative_mass, b0, c0, slot])
                 for slot, (b0, b1) in enumerate(bands)])
             self._fill_ghosts(dst)
         if self.max_depth is not None:
             s = self.state
-            self._phase([(k.accumulate_maxima, (b1 - b0, c1 - c0), [
-                s["q"], s["mx"], s["my"], g["zx"], g["zy"], self.params, self.time_arr, self.arrival_depth,
+            self._phase([(k.accumulate_maxima, dim(b1 - b0, c1 - c0), [
+                s["q"], s["mx"], s["my"], g["zx"], g["zy"], arg, self.time_arr, self.arrival_depth,
                 self.max_depth, self.max_speed, self.arrival_time, b0, c0]) for b0, b1 in bands])
+
+    def _clock_launch(self):
+        """The launch that picks dt and advances time (one clock)."""
+        from .kernels.clock import choose_dt
+
+        prm = self.parameters
+        return (choose_dt, 1, [self.speed_max, self.time_arr, self.target_arr, self.wp.float64(prm.cfl),
+                               self.wp.float64(prm.max_dt), self.dt_arr, self.step_count])
+
+    def _launch_dim(self, *shape):
+        """Launch dimensions of a per-cell kernel over ``shape`` (rows, columns)."""
+        return shape
+
+    @property
+    def _kernel_arg(self):
+        """The parameter argument of the kernels."""
+        return self.params
 
     # ------------------------------------------------------------------ stepping
 
