@@ -387,19 +387,15 @@ def _build(opt: SinglePhaseOptions):
         return f0, f1, f2, moment_left, hL, bL, hR, bR, moment_right
 
     @wp.func(module=module)
-    def riemann_speed(q: real, mx: real, my: real, zx: real, zy: real, p: Params) -> real:
+    def riemann_speed(h: real, vx: real, vy: real, zx: real, zy: real, c: real, p: Params) -> real:
         """|v| + 2 sqrt(K g c h): the largest speed a dry-bed rarefaction from this cell can
         reach (the Riemann invariant of the local shallow-water system)."""
-        jac = normal_c_inv(zx, zy)
-        h = q / jac
-        vx = desingularised_velocity(h, mx / jac, p)
-        vy = desingularised_velocity(h, my / jac, p)
         vz = zx * vx + zy * vy
-        c = real(1.0) / jac
         return wp.sqrt(vx * vx + vy * vy + vz * vz) + real(2.0) * wp.sqrt(p.k_speed * p.gravity * c * h)
 
     # ---------------------------------------------------------------- kernels
-    # One stage = face_x, face_y (fluxes, each face once), drain (positivity), update (cells).
+    # One stage = primitives (velocities, Riemann invariants), face_x, face_y (fluxes, each face
+    # once), drain (positivity), update (cells).
     # Face arrays are (FACE_COMPONENTS, rows, columns) holding, in order: the flux of mass, of
     # normal and of tangential momentum, the pressure moment S the left cell feels, the left
     # cell's inner depth and effective bed, the right cell's, and the moment S the right cell
@@ -422,14 +418,76 @@ def _build(opt: SinglePhaseOptions):
         return f0, f1, f2
 
     @wp.func(module=module)
-    def load_velocity(q: real, m: real, jac: real, p: Params) -> real:
-        return desingularised_velocity(q / jac, m / jac, p)
+    def dry_face(q_left: real, jac_left: real, q_right: real, jac_right: real, p: Params) -> bool:
+        """Both cells of a face dry (the reconstruction's test): no face depths on either side,
+        so every flux and moment of the face is exactly zero (most faces of a box around a
+        flow that has not spread over all of it)."""
+        return q_left / jac_left <= p.dry_depth and q_right / jac_right <= p.dry_depth
+
+    @wp.func(module=module)
+    def write_dry_face(faces: wp.array3d(dtype=real), j: int, i: int):
+        """The face arrays of a dry face: zero fluxes, moments and inner depths (the effective
+        beds only ever multiply those depths)."""
+        for k in range(FACE_COMPONENTS):
+            faces[k, j, i] = real(0.0)
+
+    @wp.kernel(module=module)
+    def cell_metrics(
+        zx: wp.array2d(dtype=real), zy: wp.array2d(dtype=real),
+        cc: wp.array2d(dtype=real), jc: wp.array2d(dtype=real),
+        ann_x: wp.array2d(dtype=real), ann_y: wp.array2d(dtype=real),
+    ):
+        """The metric of every padded cell, once per run: c = 1/J, J, and A_nn = c^2 (1 + z_t^2)
+        along x and y (what the face kernels used to recompute for each stencil load)."""
+        j, i = wp.tid()
+        gx = zx[j, i]
+        gy = zy[j, i]
+        ck = normal_c(gx, gy)
+        cc[j, i] = ck
+        jc[j, i] = real(1.0) / ck
+        ann_x[j, i] = ck * ck * (real(1.0) + gy * gy)
+        ann_y[j, i] = ck * ck * (real(1.0) + gx * gx)
+
+    @wp.kernel(module=module)
+    def primitives(
+        q: wp.array2d(dtype=real), mx: wp.array2d(dtype=real), my: wp.array2d(dtype=real),
+        zx: wp.array2d(dtype=real), zy: wp.array2d(dtype=real),
+        cc: wp.array2d(dtype=real), jc: wp.array2d(dtype=real), params: ParamsArg,
+        vx: wp.array2d(dtype=real), vy: wp.array2d(dtype=real), rs: wp.array2d(dtype=real),
+        row0: int, col0: int,
+    ):
+        """Per stage, every cell the stage's stencils read (padded rows and columns from
+        ``row0``, ``col0``): the desingularised velocities and the Riemann invariant
+        |v| + 2 sqrt(K g c h), computed once instead of in each of the four face stencils and
+        five update neighbours that read them (a pure function of the cell, so all readers see
+        the same value)."""
+        if wp.static(batched):
+            member, j, i = wp.tid()
+            p = params.members[member]
+            j += member * params.rows
+        else:
+            j, i = wp.tid()
+            p = params
+        j += row0
+        i += col0
+        if q[j, i] == real(0.0):
+            vx[j, i] = real(0.0)
+            vy[j, i] = real(0.0)
+            rs[j, i] = real(0.0)
+            return
+        jk = jc[j, i]
+        hk = q[j, i] / jk
+        u = desingularised_velocity(hk, mx[j, i] / jk, p)
+        w = desingularised_velocity(hk, my[j, i] / jk, p)
+        vx[j, i] = u
+        vy[j, i] = w
+        rs[j, i] = riemann_speed(hk, u, w, zx[j, i], zy[j, i], cc[j, i], p)
 
     @wp.kernel(module=module)
     def face_x(
-        q: wp.array2d(dtype=real), mx: wp.array2d(dtype=real), my: wp.array2d(dtype=real),
+        q: wp.array2d(dtype=real), vx: wp.array2d(dtype=real), vy: wp.array2d(dtype=real),
         static_flags: wp.array2d(dtype=wp.int32),
-        zx: wp.array2d(dtype=real), zy: wp.array2d(dtype=real),
+        cc: wp.array2d(dtype=real), jc: wp.array2d(dtype=real), ann_x: wp.array2d(dtype=real),
         d_west: wp.array2d(dtype=real), d_east: wp.array2d(dtype=real),
         params: ParamsArg, faces: wp.array3d(dtype=real), row0: int, col0: int,
     ):
@@ -446,6 +504,9 @@ def _build(opt: SinglePhaseOptions):
         j += row0
         i += col0
         row = j + G
+        if dry_face(q[row, i + G - 1], jc[row, i + G - 1], q[row, i + G], jc[row, i + G], p):
+            write_dry_face(faces, j, i)
+            return
         h = vec4()
         c = vec4()
         jac = vec4()
@@ -456,16 +517,13 @@ def _build(opt: SinglePhaseOptions):
         vt = vec4()
         for k in range(4):
             col = i + G - 2 + k
-            gx = zx[row, col]
-            gy = zy[row, col]
-            ck = normal_c(gx, gy)
-            jk = real(1.0) / ck
-            c[k] = ck
+            jk = jc[row, col]
+            c[k] = cc[row, col]
             jac[k] = jk
-            ann[k] = ck * ck * (real(1.0) + gy * gy)
+            ann[k] = ann_x[row, col]
             h[k] = q[row, col] / jk
-            vn[k] = load_velocity(q[row, col], mx[row, col], jk, p)
-            vt[k] = load_velocity(q[row, col], my[row, col], jk, p)
+            vn[k] = vx[row, col]
+            vt[k] = vy[row, col]
             dm[k] = d_west[row, col]
             dp[k] = d_east[row, col]
         f0, f1, f2, moment, hl, bl, hr, br, moment_r = face_from_stencil(
@@ -484,9 +542,9 @@ def _build(opt: SinglePhaseOptions):
 
     @wp.kernel(module=module)
     def face_y(
-        q: wp.array2d(dtype=real), mx: wp.array2d(dtype=real), my: wp.array2d(dtype=real),
+        q: wp.array2d(dtype=real), vx: wp.array2d(dtype=real), vy: wp.array2d(dtype=real),
         static_flags: wp.array2d(dtype=wp.int32),
-        zx: wp.array2d(dtype=real), zy: wp.array2d(dtype=real),
+        cc: wp.array2d(dtype=real), jc: wp.array2d(dtype=real), ann_y: wp.array2d(dtype=real),
         d_south: wp.array2d(dtype=real), d_north: wp.array2d(dtype=real),
         params: ParamsArg, faces: wp.array3d(dtype=real), row0: int, col0: int,
     ):
@@ -508,6 +566,9 @@ def _build(opt: SinglePhaseOptions):
         j += row0
         i += col0
         col = i + G
+        if dry_face(q[j + G - 1, col], jc[j + G - 1, col], q[j + G, col], jc[j + G, col], p):
+            write_dry_face(faces, j, i)
+            return
         h = vec4()
         c = vec4()
         jac = vec4()
@@ -518,16 +579,13 @@ def _build(opt: SinglePhaseOptions):
         vt = vec4()
         for k in range(4):
             row = j + G - 2 + k
-            gx = zx[row, col]
-            gy = zy[row, col]
-            ck = normal_c(gx, gy)
-            jk = real(1.0) / ck
-            c[k] = ck
+            jk = jc[row, col]
+            c[k] = cc[row, col]
             jac[k] = jk
-            ann[k] = ck * ck * (real(1.0) + gx * gx)
+            ann[k] = ann_y[row, col]
             h[k] = q[row, col] / jk
-            vn[k] = load_velocity(q[row, col], my[row, col], jk, p)
-            vt[k] = load_velocity(q[row, col], mx[row, col], jk, p)
+            vn[k] = vy[row, col]
+            vt[k] = vx[row, col]
             dm[k] = d_south[row, col]
             dp[k] = d_north[row, col]
         f0, f1, f2, moment, hl, bl, hr, br, moment_r = face_from_stencil(
@@ -591,6 +649,8 @@ def _build(opt: SinglePhaseOptions):
         fx: wp.array3d(dtype=real), fy: wp.array3d(dtype=real), theta: wp.array2d(dtype=real),
         zx: wp.array2d(dtype=real), zy: wp.array2d(dtype=real),
         zxx: wp.array2d(dtype=real), zxy: wp.array2d(dtype=real), zyy: wp.array2d(dtype=real),
+        cc: wp.array2d(dtype=real), jc: wp.array2d(dtype=real),
+        vx: wp.array2d(dtype=real), vy: wp.array2d(dtype=real), rs: wp.array2d(dtype=real),
         dt_arr: wp.array(dtype=wp.float64), base_weight: real, stage_weight: real, params: ParamsArg,
         q_out: wp.array2d(dtype=real), mx_out: wp.array2d(dtype=real), my_out: wp.array2d(dtype=real),
         static_out: wp.array2d(dtype=wp.int32),
@@ -630,13 +690,22 @@ def _build(opt: SinglePhaseOptions):
             my_out[j, i] = my_in[j, i]
             static_out[j, i] = static_in[j, i]
             return
+        if (p.dry_depth > real(0.0) and q_in[j, i] == real(0.0) and q_base[j, i] == real(0.0) and q_in[j, i - 1] == real(0.0)
+                and q_in[j, i + 1] == real(0.0) and q_in[j - 1, i] == real(0.0) and q_in[j + 1, i] == real(0.0)):
+            # an empty cell among empty cells: all its faces are dry (zero fluxes and moments),
+            # so it stays empty, at rest and held, exactly as the full update below leaves it
+            q_out[j, i] = real(0.0)
+            mx_out[j, i] = real(0.0)
+            my_out[j, i] = real(0.0)
+            static_out[j, i] = 1
+            return
         zx0 = zx[j, i]
         zy0 = zy[j, i]
-        c0 = normal_c(zx0, zy0)
-        jac0 = real(1.0) / c0
+        c0 = cc[j, i]
+        jac0 = jc[j, i]
         h0 = q_in[j, i] / jac0
-        vx0 = load_velocity(q_in[j, i], mx_in[j, i], jac0, p)
-        vy0 = load_velocity(q_in[j, i], my_in[j, i], jac0, p)
+        vx0 = vx[j, i]
+        vy0 = vy[j, i]
 
         t0 = theta[j, i]
         tw = theta[j, i - 1]
@@ -658,11 +727,7 @@ def _build(opt: SinglePhaseOptions):
 
         k_cell = p.earth_pressure
         if wp.static(savage_hutter):
-            vxe = load_velocity(q_in[j, i + 1], mx_in[j, i + 1], normal_c_inv(zx[j, i + 1], zy[j, i + 1]), p)
-            vxw = load_velocity(q_in[j, i - 1], mx_in[j, i - 1], normal_c_inv(zx[j, i - 1], zy[j, i - 1]), p)
-            vyn = load_velocity(q_in[j + 1, i], my_in[j + 1, i], normal_c_inv(zx[j + 1, i], zy[j + 1, i]), p)
-            vys = load_velocity(q_in[j - 1, i], my_in[j - 1, i], normal_c_inv(zx[j - 1, i], zy[j - 1, i]), p)
-            divergence = real(0.5) * ((vxe - vxw) * p.inv_dx + (vyn - vys) * p.inv_dy)
+            divergence = real(0.5) * ((vx[j, i + 1] - vx[j, i - 1]) * p.inv_dx + (vy[j + 1, i] - vy[j - 1, i]) * p.inv_dy)
             k_cell = earth_pressure_coefficient(divergence, p)
 
         # pressure + gravity with the cell's own metric (well-balanced, module docstring):
@@ -690,8 +755,8 @@ def _build(opt: SinglePhaseOptions):
         if wet:
             if wp.static(conservative_pressure):
                 # paper's pressure: + K g J A (h^2/2) grad c beyond the potential form
-                dcx = real(0.5) * (normal_c(zx[j, i + 1], zy[j, i + 1]) - normal_c(zx[j, i - 1], zy[j, i - 1])) * p.inv_dx
-                dcy = real(0.5) * (normal_c(zx[j + 1, i], zy[j + 1, i]) - normal_c(zx[j - 1, i], zy[j - 1, i])) * p.inv_dy
+                dcx = real(0.5) * (cc[j, i + 1] - cc[j, i - 1]) * p.inv_dx
+                dcy = real(0.5) * (cc[j + 1, i] - cc[j - 1, i]) * p.inv_dy
                 coef = k_cell * p.gravity * real(0.5) * h0 * h0
                 rhs_mx += coef * (ja11 * dcx + ja12 * dcy)
                 rhs_my += coef * (ja12 * dcx + ja22 * dcy)
@@ -757,15 +822,15 @@ def _build(opt: SinglePhaseOptions):
             # largest value of its stencil plus what gravity can add in dt, so a film drained by its
             # neighbours cannot run away (smooth flows and fronts never reach the bound)
             # (ghost cells are left out: their extrapolated geometry would feed the bound back)
-            bound = riemann_speed(q_in[j, i], mx_in[j, i], my_in[j, i], zx0, zy0, p)
+            bound = rs[j, i]
             if ii > 0:
-                bound = wp.max(bound, riemann_speed(q_in[j, i - 1], mx_in[j, i - 1], my_in[j, i - 1], zx[j, i - 1], zy[j, i - 1], p))
+                bound = wp.max(bound, rs[j, i - 1])
             if i + 1 < q_in.shape[1] - G:
-                bound = wp.max(bound, riemann_speed(q_in[j, i + 1], mx_in[j, i + 1], my_in[j, i + 1], zx[j, i + 1], zy[j, i + 1], p))
+                bound = wp.max(bound, rs[j, i + 1])
             if jj > base:
-                bound = wp.max(bound, riemann_speed(q_in[j - 1, i], mx_in[j - 1, i], my_in[j - 1, i], zx[j - 1, i], zy[j - 1, i], p))
+                bound = wp.max(bound, rs[j - 1, i])
             if j + 1 < end:
-                bound = wp.max(bound, riemann_speed(q_in[j + 1, i], mx_in[j + 1, i], my_in[j + 1, i], zx[j + 1, i], zy[j + 1, i], p))
+                bound = wp.max(bound, rs[j + 1, i])
             # the cell's own invariant |v| + 2 sqrt(K g c h) may not exceed the stencil's largest
             # gravity's along-bed pull is g sin(theta) = g |grad z| / J; pressure and the normal
             # (curvature) force are inside the invariant or do no work
@@ -878,6 +943,8 @@ def _build(opt: SinglePhaseOptions):
         ii += col0
         j = jj + G
         i = ii + G
+        if q[j, i] == real(0.0):
+            return  # depth and speed 0: no maximum changes (they start at 0), no arrival
         gx = zx[j, i]
         gy = zy[j, i]
         jac = normal_c_inv(gx, gy)
@@ -990,7 +1057,8 @@ def _build(opt: SinglePhaseOptions):
         my[jg, i] = my_ghost
         static_flags[jg, i] = static_flags[jsrc, i]
 
-    return _Kernels(real=real, Params=Params, Batch=Batch, face_x=face_x, face_y=face_y, drain=drain, update=update,
+    return _Kernels(real=real, Params=Params, Batch=Batch, cell_metrics=cell_metrics, primitives=primitives,
+                    face_x=face_x, face_y=face_y, drain=drain, update=update,
                     initial_speed=initial_speed, accumulate_maxima=accumulate_maxima, wet_bounds=wet_bounds,
                     fill_ghosts_x=fill_ghosts_x, fill_ghosts_y=fill_ghosts_y)
 
@@ -1000,6 +1068,8 @@ class _Kernels:
     real: object
     Params: object
     Batch: object  # None unless options.batched
+    cell_metrics: object
+    primitives: object
     face_x: object
     face_y: object
     drain: object

@@ -54,6 +54,7 @@ import warp as wp
 from .limiters import make_limiter
 
 GHOST = 2
+NCELL = 15  # components of a cell's primitives (vecC, the C_* indices of _build)
 
 
 @dataclass(frozen=True)
@@ -182,7 +183,16 @@ def _build(opt: TwoPhaseOptions):
 
     vec3 = wp.types.vector(length=3, dtype=real)
     vec4 = wp.types.vector(length=4, dtype=real)
-    vecC = wp.types.vector(length=15, dtype=real)
+    vecC = wp.types.vector(length=NCELL, dtype=real)
+    # the primitives a stage stores per cell: only the components the switched-on terms use,
+    # then the Riemann invariant
+    stored = [C_H, C_NU, C_VSN, C_VST, C_VFN, C_VFT] + ([C_E] if pore else []) + \
+        ([C_ZNN, C_ZTT, C_ZNT, C_Z33] if hypo else []) + [C_ZN, C_ZT, C_C, C_J]
+    NSTORED = len(stored)
+    P_RIEMANN = NSTORED
+    P_H = stored.index(C_H)
+    NPRIM = NSTORED + 1
+    STORED = wp.constant(wp.types.vector(length=NSTORED, dtype=wp.int32)(*stored))
     vecS = wp.types.vector(length=12, dtype=real)
     vecF = wp.types.vector(length=NFACE, dtype=real)
     mat33 = wp.types.matrix(shape=(3, 3), dtype=real)
@@ -900,13 +910,37 @@ def _build(opt: TwoPhaseOptions):
                 out[K_E] = real(0.0)
         return out
 
+    @wp.kernel(module=module)
+    def primitives(state: wp.array3d(dtype=real), zx: wp.array2d(dtype=real), zy: wp.array2d(dtype=real),
+                   p: Params, prim: wp.array3d(dtype=real), row0: int, col0: int):
+        """Per stage, every cell the stage's stencils read (padded rows and columns from ``row0``,
+        ``col0``): its primitives (`load_cell`) and Riemann invariant, computed once instead of in
+        each of the eight face stencils (four along the normal, four tangential neighbours for
+        the viscous stress) and five update neighbours that read them (a pure function of the
+        cell, so all readers see the same value)."""
+        j, i = wp.tid()
+        row = j + row0
+        col = i + col0
+        cell = load_cell(state, zx, zy, row, col, p)
+        for k in range(NSTORED):
+            prim[k, row, col] = cell[STORED[k]]
+        prim[P_RIEMANN, row, col] = riemann_speed(cell, p)
+
+    @wp.func(module=module)
+    def read_cell(prim: wp.array3d(dtype=real), row: int, col: int) -> vecC:
+        """The primitives `primitives` stored for one cell (Cartesian orientation)."""
+        out = vecC()
+        for k in range(NSTORED):
+            out[STORED[k]] = prim[k, row, col]
+        return out
+
     def make_face_kernel(normal_x: bool):
         """x faces (normal_x) or y faces: the same code, the components swapped by ``orient``."""
         DR = 0 if normal_x else 1  # stencil step along the normal, (row, column)
         DC = 1 if normal_x else 0
         orient = orient_x if normal_x else orient_y
 
-        def face(state: wp.array3d(dtype=real), static_flags: wp.array2d(dtype=wp.int32),
+        def face(state: wp.array3d(dtype=real), prim: wp.array3d(dtype=real), static_flags: wp.array2d(dtype=wp.int32),
                  zx: wp.array2d(dtype=real), zy: wp.array2d(dtype=real),
                  d_minus: wp.array2d(dtype=real), d_plus: wp.array2d(dtype=real),
                  p: Params, faces: wp.array3d(dtype=real), row0: int, col0: int):
@@ -921,10 +955,17 @@ def _build(opt: TwoPhaseOptions):
             if wp.static(not normal_x):
                 inv_dn = p.inv_dy
                 inv_dt = p.inv_dx
-            cell0 = orient(load_cell(state, zx, zy, row, col, p))
-            cell1 = orient(load_cell(state, zx, zy, row + DR, col + DC, p))
-            cell2 = orient(load_cell(state, zx, zy, row + 2 * DR, col + 2 * DC, p))
-            cell3 = orient(load_cell(state, zx, zy, row + 3 * DR, col + 3 * DC, p))
+            if prim[P_H, row + DR, col + DC] <= p.dry_depth and prim[P_H, row + 2 * DR, col + 2 * DC] <= p.dry_depth:
+                # both cells dry (side_state's test): no face depths on either side, so every
+                # flux, moment and face value is exactly zero (the effective beds only ever
+                # multiply those depths); most faces of a box around a flow are such faces
+                for k in range(NFACE):
+                    faces[k, j, i] = real(0.0)
+                return
+            cell0 = orient(read_cell(prim, row, col))
+            cell1 = orient(read_cell(prim, row + DR, col + DC))
+            cell2 = orient(read_cell(prim, row + 2 * DR, col + 2 * DC))
+            cell3 = orient(read_cell(prim, row + 3 * DR, col + 3 * DC))
             dm = vec4(d_minus[row, col], d_minus[row + DR, col + DC], d_minus[row + 2 * DR, col + 2 * DC],
                       d_minus[row + 3 * DR, col + 3 * DC])
             dp = vec4(d_plus[row, col], d_plus[row + DR, col + DC], d_plus[row + 2 * DR, col + 2 * DC],
@@ -934,10 +975,10 @@ def _build(opt: TwoPhaseOptions):
             k1 = col + DC
             r2 = row + 2 * DR
             k2 = col + 2 * DC
-            u1p = orient(load_cell(state, zx, zy, r1 + DC, k1 + DR, p))
-            u1m = orient(load_cell(state, zx, zy, r1 - DC, k1 - DR, p))
-            u2p = orient(load_cell(state, zx, zy, r2 + DC, k2 + DR, p))
-            u2m = orient(load_cell(state, zx, zy, r2 - DC, k2 - DR, p))
+            u1p = orient(read_cell(prim, r1 + DC, k1 + DR))
+            u1m = orient(read_cell(prim, r1 - DC, k1 - DR))
+            u2p = orient(read_cell(prim, r2 + DC, k2 + DR))
+            u2m = orient(read_cell(prim, r2 - DC, k2 - DR))
             vis_n = vec4(u1p[C_VFN], u1m[C_VFN], u2p[C_VFN], u2m[C_VFN])
             vis_t = vec4(u1p[C_VFT], u1m[C_VFT], u2p[C_VFT], u2m[C_VFT])
             out = face_from_stencil(cell0, cell1, cell2, cell3, dm, dp, vis_n, vis_t,
@@ -1072,9 +1113,14 @@ def _build(opt: TwoPhaseOptions):
             return mx * (bound / speed), my * (bound / speed)
         return mx, my
 
+    @wp.func(module=module)
+    def empty_cell(state: wp.array3d(dtype=real), row: int, col: int) -> bool:
+        """No mass of either phase (masses are never negative)."""
+        return state[F_QS, row, col] + state[F_QF, row, col] == real(0.0)
+
     @wp.kernel(module=module)
     def update(
-        state_in: wp.array3d(dtype=real), static_in: wp.array2d(dtype=wp.int32),
+        state_in: wp.array3d(dtype=real), prim: wp.array3d(dtype=real), static_in: wp.array2d(dtype=wp.int32),
         state_base: wp.array3d(dtype=real),
         fx: wp.array3d(dtype=real), fy: wp.array3d(dtype=real), theta: wp.array3d(dtype=real),
         zx: wp.array2d(dtype=real), zy: wp.array2d(dtype=real),
@@ -1101,11 +1147,20 @@ def _build(opt: TwoPhaseOptions):
                 state_out[f, j, i] = state_in[f, j, i]
             static_out[j, i] = static_in[j, i]
             return
+        if (p.dry_depth > real(0.0) and empty_cell(state_in, j, i) and empty_cell(state_base, j, i)
+                and empty_cell(state_in, j, i - 1) and empty_cell(state_in, j, i + 1)
+                and empty_cell(state_in, j - 1, i) and empty_cell(state_in, j + 1, i)):
+            # an empty cell among empty cells: all its faces are dry (zero fluxes and face
+            # values), so it stays empty, at rest and static, exactly as the update below leaves it
+            for f in range(NFIELDS):
+                state_out[f, j, i] = real(0.0)
+            static_out[j, i] = 1
+            return
         zx0 = zx[j, i]
         zy0 = zy[j, i]
         c0 = normal_c(zx0, zy0)
         jac0 = real(1.0) / c0
-        cell = load_cell(state_in, zx, zy, j, i, p)
+        cell = read_cell(prim, j, i)
         h0 = cell[C_H]
         nus = cell[C_NU]
         qs_in = state_in[F_QS, j, i]
@@ -1378,15 +1433,15 @@ def _build(opt: TwoPhaseOptions):
             # max principle for the Riemann invariant (single_phase.update; EXT-7): no phase of a
             # cell outruns the largest invariant of its stencil plus gravity's pull in dt, so a
             # film drained by its neighbours cannot run away (ghost cells left out)
-            bound = riemann_speed(cell, p)
+            bound = prim[P_RIEMANN, j, i]
             if ii > 0:
-                bound = wp.max(bound, riemann_speed(load_cell(state_in, zx, zy, j, i - 1, p), p))
+                bound = wp.max(bound, prim[P_RIEMANN, j, i - 1])
             if i + 1 < state_in.shape[2] - G:
-                bound = wp.max(bound, riemann_speed(load_cell(state_in, zx, zy, j, i + 1, p), p))
+                bound = wp.max(bound, prim[P_RIEMANN, j, i + 1])
             if jj > 0:
-                bound = wp.max(bound, riemann_speed(load_cell(state_in, zx, zy, j - 1, i, p), p))
+                bound = wp.max(bound, prim[P_RIEMANN, j - 1, i])
             if j + 1 < state_in.shape[1] - G:
-                bound = wp.max(bound, riemann_speed(load_cell(state_in, zx, zy, j + 1, i, p), p))
+                bound = wp.max(bound, prim[P_RIEMANN, j + 1, i])
             bound = bound + dt * wp.sqrt(zx0 * zx0 + zy0 * zy0) * c0
             e_bound = real(0.0)
             if wp.static(pore):
@@ -1657,8 +1712,9 @@ def _build(opt: TwoPhaseOptions):
             out[k, 7] = f_s
             out[k, 8] = f_d
 
-    return _Kernels(real=real, Params=Params, fields=fields, face_names=faces,
-                    face_x=face_x, face_y=face_y, drain=drain, update=update, initial_speed=initial_speed,
+    return _Kernels(real=real, Params=Params, fields=fields, face_names=faces, primitive_components=NPRIM,
+                    primitives=primitives, face_x=face_x, face_y=face_y, drain=drain, update=update,
+                    initial_speed=initial_speed,
                     accumulate_maxima=accumulate_maxima, wet_bounds=wet_bounds, fill_ghosts_x=fill_ghosts_x, fill_ghosts_y=fill_ghosts_y,
                     probe_hypoplastic=probe_hypoplastic)
 
@@ -1669,6 +1725,8 @@ class _Kernels:
     Params: object
     fields: tuple
     face_names: tuple
+    primitive_components: int
+    primitives: object
     face_x: object
     face_y: object
     drain: object

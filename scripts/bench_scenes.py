@@ -106,7 +106,7 @@ def scene_for(kind: str, **numerics):
 
 
 def run_case(name, terrain, depth, end_time, friction, device, precision, cfl=0.2, model="granular",
-             physics=None, active_region=True, maps=None):
+             physics=None, active_region=True, maps=None, snapshots=None):
     """One timed run; ``maps`` (a folder) receives ``NAME.npz`` with the final depth, the maxima
     and the solid fraction, for `scripts/colima.py --maps-from` to write GeoTIFFs and the render
     where rasterio and PyVista exist (the GPU machine has neither)."""
@@ -119,17 +119,37 @@ def run_case(name, terrain, depth, end_time, friction, device, precision, cfl=0.
     sim = Simulation(scene, device=device, terrain=terrain, release_depth=depth)
     if maps:
         sim.solver.track_maxima(0.1)
+    writer = None
+    if snapshots:  # (folder, interval [s], background): snapshots.h5 as run_to_directory writes it
+        from warpflow.outputs import SNAPSHOT_STATE_FIELDS
+        from warpflow.schedule import EveryInterval
+        from warpflow.snapshots import SnapshotWriter
+
+        folder, interval, background = snapshots
+        Path(folder).mkdir(parents=True, exist_ok=True)
+        writer = SnapshotWriter(Path(folder) / f"{name}_{'background' if background else 'foreground'}.h5",
+                                terrain.grid, fields=SNAPSHOT_STATE_FIELDS, background=background)
+        sim.add_callback(lambda s: writer.write(s.time, s.step, s.fields(SNAPSHOT_STATE_FIELDS)),
+                         EveryInterval(interval), name="snapshots")
     setup = time.perf_counter() - t0
     stats = sim.run()
+    finish = 0.0
+    if writer is not None:
+        t1 = time.perf_counter()
+        count = writer.count  # waits for the snapshots still being written: part of the run
+        writer.close()
+        finish = time.perf_counter() - t1
     h = sim.field("depth")
     row = {
         "scene": name, "model": model, "active_region": active_region, "device": device,
         "precision": precision, "cells": terrain.grid.nx * terrain.grid.ny, "simulated_s": sim.time,
-        "steps": stats.steps, "wall_s": stats.wall_time, "setup_s": setup,
+        "steps": stats.steps, "wall_s": stats.wall_time + finish, "setup_s": setup,
         "cell_updates_per_s": stats.cell_updates_per_second,
         "mass_change": sim.volume() / sim.released_volume - 1, "max_depth": float(h.max()),
         "released_m3": sim.released_volume,
     }
+    if writer is not None:
+        row.update(snapshots=count, snapshot_background=snapshots[2], snapshot_finish_s=finish)
     if getattr(sim.solver, "options", None) is not None and getattr(sim.solver.options, "hypoplasticity", False):
         # the hypoplastic stress stays bounded (BUG-9 in docs/VERIFICATION.md watches it)
         row["max_abs_stress"] = float(max(np.nanmax(np.abs(v)) for v in sim.solver.stress().values()))
@@ -155,6 +175,21 @@ def compare_active_region(name, terrain, depth, end_time, friction, device, prec
                     "steps": [on["steps"], off["steps"]]})
 
 
+def compare_snapshot_writing(name, terrain, depth, end_time, friction, device, precision, model, physics,
+                             folder, interval):
+    """The same run with a snapshot every ``interval`` s written in the foreground (the run waits
+    for each) and in the background (`SnapshotWriter(background=True)`, as run_to_directory writes
+    them: compressed in a worker thread while the run goes on), and without snapshots: the wall
+    times and their ratio."""
+    rows = [run_case(name, terrain, depth, end_time, friction, device, precision, model=model, physics=physics,
+                     snapshots=(folder, interval, background))[0] for background in (False, True)]
+    bare = run_case(name, terrain, depth, end_time, friction, device, precision, model=model, physics=physics)[0]
+    return _report({"scene": f"{name}_snapshots", "model": model, "device": device, "simulated_s": end_time,
+                    "interval_s": interval, "snapshots": rows[1]["snapshots"], "wall_foreground_s": rows[0]["wall_s"],
+                    "wall_background_s": rows[1]["wall_s"], "wall_without_snapshots_s": bare["wall_s"],
+                    "speedup": rows[0]["wall_s"] / rows[1]["wall_s"]})
+
+
 def _report(row: dict) -> dict:
     print(json.dumps(row), flush=True)
     return row
@@ -174,6 +209,10 @@ def main(argv=None):
     ap.add_argument("--active-region-check", type=float, default=0.0, metavar="SECONDS",
                     help="also time colima's first SECONDS with and without active-region launches")
     ap.add_argument("--maps", default=None, help="folder for NAME.npz map arrays (colima, hsiaolin)")
+    ap.add_argument("--snapshot-check", type=float, default=0.0, metavar="INTERVAL",
+                    help="also run colima / hsiaolin with a snapshot every INTERVAL simulated seconds, written "
+                         "in the foreground and in the background (into --snapshot-dir)")
+    ap.add_argument("--snapshot-dir", default="bench_snapshots", help="folder for the --snapshot-check files")
     args = ap.parse_args(argv)
 
     def model_for(name):
@@ -229,10 +268,19 @@ def main(argv=None):
                 if args.active_region_check > 0:
                     results.append(compare_active_region("colima", terrain, depth, args.active_region_check, 27.0,
                                                          args.device, args.precision, model_for(name), physics))
+                if args.snapshot_check > 0:
+                    results.append(compare_snapshot_writing("colima", terrain, depth, 300.0 * scale, 27.0, args.device,
+                                                            args.precision, model_for(name), physics,
+                                                            args.snapshot_dir, args.snapshot_check))
                 results.append(run_case("colima", terrain, depth, 300.0 * scale, 27.0, args.device, args.precision,
                                         model=model_for(name), physics=physics, maps=args.maps)[0])
             else:
                 terrain, depth = hsiaolin_inputs(data)
+                if args.snapshot_check > 0:
+                    results.append(compare_snapshot_writing("hsiaolin", terrain, depth, 182.0 * scale, 16.0,
+                                                            args.device, args.precision, model_for(name),
+                                                            {"length_scale": float(depth.max())},
+                                                            args.snapshot_dir, args.snapshot_check))
                 row, sim = run_case("hsiaolin", terrain, depth, 182.0 * scale, 16.0, args.device, args.precision,
                                     model=model_for(name), physics={"length_scale": float(depth.max())},
                                     maps=args.maps)

@@ -123,6 +123,65 @@ def test_compression_and_chunking(tmp_path):
         assert f["index/time"].maxshape == (None,)
 
 
+@pytest.mark.parametrize("level", [0, 4])
+def test_background_writer_gives_the_same_file_and_standard_filters(tmp_path, level):
+    """The writer compresses the chunks itself (zlib, so that a background write releases the GIL)
+    and stores them directly: the datasets must read back bitwise through HDF5's own shuffle and
+    deflate filters, edge chunks included (a 300 x 517 grid is 2 x 3 chunks of 256, the last ones
+    partial), in the background as in the foreground, with the filters declared as h5py's own
+    would; compressed, the mostly-zero field takes less room than its raw bytes."""
+    grid = FakeGrid(nx=517, ny=300)
+    sizes = {}
+    for background in (False, True):
+        frames = [make_fields(k, grid) for k in range(3)]
+        frames[1]["h"][:, 100:] = 0.0  # compressible
+        path = tmp_path / f"run_{background}.h5"
+        w = SnapshotWriter(path, grid, compression=level, background=background)
+        for k, fields in enumerate(frames):
+            assert w.write(0.5 * k, 10 * k, fields) == k
+            fields["h"][:] = -1.0  # the writer must have taken its own copy
+        assert w.count == 3
+        w.close()
+        run = read_snapshots(path)
+        assert len(run) == 3
+        for k in range(3):
+            expected = make_fields(k, grid)
+            if k == 1:
+                expected["h"][:, 100:] = 0.0
+            assert run[k].time == 0.5 * k and run[k].step == 10 * k
+            for name, array in expected.items():
+                assert run[k].fields[name].dtype == array.dtype
+                np.testing.assert_array_equal(run[k].fields[name], array)
+        with h5py.File(path, "r") as f:
+            d = f["snapshots/000001/h"]
+            assert d.chunks == (256, 256) and d.shuffle
+            assert d.compression == ("gzip" if level else None)
+            sizes[background] = d.id.get_storage_size()
+    raw = 300 * 517 * 4  # the float32 field's bytes (uncompressed, the storage holds 6 whole chunks)
+    assert sizes[True] == sizes[False]
+    if level:
+        assert sizes[True] < 0.5 * raw
+    else:
+        assert sizes[True] > raw
+
+
+def test_background_writer_raises_the_workers_error(tmp_path):
+    """An error in the background worker is not lost: the next call raises it, and the snapshots
+    already complete stay readable."""
+    w = SnapshotWriter(tmp_path / "run.h5", FakeGrid(), background=True)
+    w.write(0.0, 0, make_fields(0))
+    assert w.count == 1
+
+    def fail(*args):
+        raise OSError(28, "No space left on device")
+
+    w._store = fail
+    w.write(1.0, 1, make_fields(1))
+    with pytest.raises(OSError, match="No space left"):
+        w.close()
+    assert len(read_snapshots(tmp_path / "run.h5")) == 1
+
+
 def test_append_continues_numbering(tmp_path):
     path = tmp_path / "run.h5"
     write_three(path)

@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .solver import GHOST, MAX_BANDS, MIN_BAND_CELLS, RK_STAGES, Boundaries, SinglePhaseParameters, \
-    SinglePhaseSolver, bed_geometry, init_launch_settings, kernel_params
+    SinglePhaseSolver, bed_geometry, init_cell_arrays, init_launch_settings, kernel_params
 
 #: Largest number of cells (members x grid) stepped in one batch; larger groups are split.
 MAX_BATCH_CELLS = 1 << 24
@@ -95,6 +95,7 @@ class BatchedSinglePhaseSolver:
         self._buffers = [{f: wp.zeros(shape, dtype=self.real, device=self.device) for f in self.FIELDS}
                          for _ in range(nbuf)]
         self._static = [wp.zeros(shape, dtype=wp.int32, device=self.device) for _ in range(nbuf)]
+        init_cell_arrays(self, shape)
         # face rows are padded rows minus GHOST, as the kernels index them: member m's faces are
         # rows m (ny + 2G) + 0 .. ny (the rows between members are never written)
         self.faces_x = wp.zeros((FACE_COMPONENTS, n * rows - 2 * GHOST, self.nx + 1), dtype=self.real,

@@ -262,7 +262,7 @@ def run_to_directory(scene: Scene, outdir, *, device: str = "cpu", precision: st
                                     compression=scene.output.compression,
                                     extra_attrs={"model": str(scene.physics.model), "precision": sim.precision,
                                                  "device": device},
-                                    mode="a" if restart is not None else "w")
+                                    mode="a" if restart is not None else "w", background=True)
             if restart is None:
                 writer.write_static("elevation", terrain.z)
 
@@ -306,8 +306,9 @@ def run_to_directory(scene: Scene, outdir, *, device: str = "cpu", precision: st
         raise SimulationError(f"{exc}. {_save_last_good(sim, last_good, checkpointer)}") from None
     finally:
         bar.close()
-        if writer is not None:
-            writer.close()
+        if writer is not None:  # the snapshots still being written in the background
+            with _writing(snapshot_path, "writing the snapshots to"):
+                writer.close()
 
     final_depth = sim.field("depth")
     maxima = sim.solver.maxima()

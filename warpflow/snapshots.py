@@ -22,6 +22,14 @@ snapshot's datasets and attributes are written, then the file is flushed. A proc
 mid-write loses at most the snapshot in progress; reopening with ``mode="a"`` discards its
 leftovers and continues the numbering.
 
+``background=True`` writes each snapshot in a worker thread while the run goes on: `write`
+copies the arrays and returns, the worker compresses them chunk by chunk with ``zlib`` (which
+releases the GIL, so the stepping thread keeps launching kernels; HDF5's own deflate filter
+holds it) and stores the compressed chunks directly. The file is the same either way: chunked
+datasets with the standard shuffle and deflate filters, readable by any HDF5 tool. `count`,
+`flush` and `close` wait for the pending snapshots, and an error of the worker is raised by the
+next call.
+
 Restarting a run from its last snapshot::
 
     from warpflow.snapshots import read_snapshots, SnapshotWriter
@@ -42,6 +50,8 @@ from __future__ import annotations
 import json
 import math
 import os
+import zlib
+from concurrent.futures import ThreadPoolExecutor
 from collections import namedtuple
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
@@ -207,6 +217,7 @@ class SnapshotWriter:
         compression: int = 4,
         extra_attrs: Mapping[str, Any] | None = None,
         mode: str = "w",
+        background: bool = False,
     ) -> None:
         if mode not in ("w", "a"):
             raise ValueError(f"SnapshotWriter: mode must be 'w' or 'a', got {mode!r}")
@@ -220,11 +231,15 @@ class SnapshotWriter:
         self.grid = _grid_info(grid)
         self.compression = compression
         self.fields: tuple[str, ...] = tuple(fields)
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="warpflow-snapshots") if background else None
+        self._pending: list = []
+        self._queued = 0
         if mode == "a" and os.path.exists(self.path):
             self._file = self._open_append()
         else:
             self._file = self._create(scene_text, crs, transform, extra_attrs)
         self._count = _complete_count(self._file)
+        self._queued = self._count
         self._file.flush()
 
     # ------------------------------------------------------------------ setup
@@ -312,8 +327,22 @@ class SnapshotWriter:
     # ------------------------------------------------------------------ writing
     @property
     def count(self) -> int:
-        """Number of complete snapshots in the file."""
+        """Number of complete snapshots in the file (after the pending ones are written)."""
+        self.wait()
         return self._count
+
+    def wait(self) -> None:
+        """Block until every queued snapshot is in the file; re-raise the first error of the
+        background worker (the snapshots queued after it are not written)."""
+        pending, self._pending = self._pending, []
+        error = None
+        for future in pending:
+            exc = future.exception()
+            if exc is not None and error is None:
+                error = exc
+        if error is not None:
+            self._queued = self._count
+            raise error
 
     @property
     def closed(self) -> bool:
@@ -368,13 +397,53 @@ class SnapshotWriter:
             if key in user_attrs:
                 raise ValueError(f"SnapshotWriter.write: attrs may not redefine {key!r}")
 
-        index = self._count
+        index = self._queued
+        self._queued += 1
+        if self._pool is None:
+            self._store(f, index, time, step, arrays, user_attrs)
+        else:
+            if any(fut.done() and fut.exception() is not None for fut in self._pending):
+                self.wait()  # raises the worker's error
+            # own copies: the caller's arrays may be reused by the run before the worker is done
+            arrays = {n: np.array(a, copy=True) for n, a in arrays.items()}
+            self._pending = [fut for fut in self._pending if not fut.done()]
+            self._pending.append(self._pool.submit(self._store, f, index, time, step, arrays, user_attrs))
+        return index
+
+    def _write_chunks(self, dset, a: np.ndarray, chunks: tuple[int, ...]) -> None:
+        """Store ``a`` in ``dset`` chunk by chunk, each chunk shuffled and deflated here, as
+        HDF5's shuffle and deflate filters would (edge chunks padded with the fill value 0)."""
+        level = self.compression
+        size = a.dtype.itemsize
+        grid = [range(0, n, c) for n, c in zip(a.shape, chunks)]
+        for start in np.ndindex(*[len(g) for g in grid]):
+            offset = tuple(g[k] for g, k in zip(grid, start))
+            block = a[tuple(slice(o, o + c) for o, c in zip(offset, chunks))]
+            if block.shape != chunks:
+                padded = np.zeros(chunks, dtype=a.dtype)
+                padded[tuple(slice(0, n) for n in block.shape)] = block
+                block = padded
+            raw = np.ascontiguousarray(block).view(np.uint8)
+            if size > 1:
+                raw = raw.reshape(-1, size).T
+            data = raw.tobytes()
+            if level > 0:
+                data = zlib.compress(data, level)
+            dset.id.write_direct_chunk(offset, data)
+
+    def _store(self, f: h5py.File, index: int, time: float, step: int, arrays: dict, user_attrs: dict) -> None:
+        """Write snapshot ``index`` and extend the index (in the worker thread if background)."""
         group_name = _group_name(index)
         if group_name in f:  # leftovers of a snapshot that never reached the index
             del f[group_name]
         group = f.create_group(group_name)
         for n, a in arrays.items():
-            group.create_dataset(n, data=a, **self._dataset_options(a.shape))
+            options = self._dataset_options(a.shape)
+            if options:
+                dset = group.create_dataset(n, shape=a.shape, dtype=a.dtype, **options)
+                self._write_chunks(dset, a, options["chunks"])
+            else:
+                group.create_dataset(n, data=a)
         group.attrs["time"] = time
         group.attrs["step"] = step
         for key, value in user_attrs.items():
@@ -386,13 +455,22 @@ class SnapshotWriter:
             dset[index] = value
         self._count = index + 1
         f.flush()
-        return index
 
     def flush(self) -> None:
+        self.wait()
         self._require_open().flush()
 
     def close(self) -> None:
-        if self._file is not None:
+        """Write the pending snapshots and close the file (a worker's error is raised after the
+        file is closed)."""
+        if self._file is None:
+            return
+        try:
+            self.wait()
+        finally:
+            if self._pool is not None:
+                self._pool.shutdown(wait=True)
+                self._pool = None
             self._file.close()
             self._file = None
 

@@ -155,6 +155,19 @@ def kernel_params(kernels, options, parameters: SinglePhaseParameters, dx: float
     return p
 
 
+def init_cell_arrays(solver, shape) -> None:
+    """The per-cell arrays the single-phase kernels read besides the state (shared by
+    SinglePhaseSolver and BatchedSinglePhaseSolver, ``shape`` the padded state shape): the cell
+    metric c, J, A_nn along x and y, computed once from ``geometry`` zx, zy; and per stage the
+    desingularised velocities and Riemann invariants (``primitives``)."""
+    wp, g = solver.wp, solver.geometry
+    for name in ("c", "jac", "ann_x", "ann_y"):
+        g[name] = wp.zeros(shape, dtype=solver.real, device=solver.device)
+    wp.launch(solver.kernels.cell_metrics, dim=shape, inputs=[g["zx"], g["zy"]],
+              outputs=[g["c"], g["jac"], g["ann_x"], g["ann_y"]], device=solver.device)
+    solver.primitives = {name: wp.zeros(shape, dtype=solver.real, device=solver.device) for name in ("vx", "vy", "r")}
+
+
 def init_launch_settings(solver, threads: int, active_region: bool) -> None:
     """How a solver launches (shared by SinglePhaseSolver, TwoPhaseSolver and BatchedSolver):
     CPU worker threads for row bands (Warp releases the GIL during a CPU launch), the active
@@ -216,6 +229,7 @@ class SinglePhaseSolver:
             for _ in range(nbuf)
         ]
         self._static = [wp.zeros(shape, dtype=wp.int32, device=self.device) for _ in range(nbuf)]
+        init_cell_arrays(self, shape)
         self.faces_x = wp.zeros((FACE_COMPONENTS, self.ny, self.nx + 1), dtype=self.real, device=self.device)
         self.faces_y = wp.zeros((FACE_COMPONENTS, self.ny + 1, self.nx), dtype=self.real, device=self.device)
         self.theta = wp.ones(shape, dtype=self.real, device=self.device)
@@ -440,22 +454,30 @@ class SinglePhaseSolver:
         stages = RK_STAGES[self.integrator]
         plan = [(0, 0, 1), (1, 0, 0)] if self.integrator == "rk2" else [(0, 0, 1), (1, 0, 2), (2, 0, 0)]
         bands = self._bands(r0, r1, c0, c1)
+        # the primitives of every cell a stencil of the region reads: two cells beyond it
+        # (faces), in padded indices (GHOST = 2: always inside the padded array)
+        pr0, pr1, pc0, pc1 = r0 + GHOST - 2, r1 + GHOST + 2, c0 + GHOST - 2, c1 + GHOST + 2
+        prim_bands = self._bands(pr0, pr1, pc0, pc1)
+        pv = self.primitives
         for n, ((a, b), (src, base, dst)) in enumerate(zip(stages, plan)):
             last = n == len(stages) - 1
             bi, bb, bo = self._buffers[src], self._buffers[base], self._buffers[dst]
+            self._phase([(k.primitives, dim(b1 - b0, pc1 - pc0), [
+                bi["q"], bi["mx"], bi["my"], g["zx"], g["zy"], g["c"], g["jac"], arg,
+                pv["vx"], pv["vy"], pv["r"], b0, pc0]) for b0, b1 in prim_bands])
             self._phase([(k.face_x, dim(b1 - b0, c1 - c0 + 1), [
-                bi["q"], bi["mx"], bi["my"], self._static[src], g["zx"], g["zy"], g["d_west"], g["d_east"],
-                arg, self.faces_x, b0, c0]) for b0, b1 in bands])
+                bi["q"], pv["vx"], pv["vy"], self._static[src], g["c"], g["jac"], g["ann_x"], g["d_west"],
+                g["d_east"], arg, self.faces_x, b0, c0]) for b0, b1 in bands])
             self._phase([(k.face_y, dim(b1 - b0 + (b1 == r1), c1 - c0), [
-                bi["q"], bi["mx"], bi["my"], self._static[src], g["zx"], g["zy"], g["d_south"], g["d_north"],
-                arg, self.faces_y, b0, c0]) for b0, b1 in bands])
+                bi["q"], pv["vx"], pv["vy"], self._static[src], g["c"], g["jac"], g["ann_y"], g["d_south"],
+                g["d_north"], arg, self.faces_y, b0, c0]) for b0, b1 in bands])
             self._phase([(k.drain, dim(b1 - b0, c1 - c0), [
                 bi["q"], self.faces_x, self.faces_y, self.dt_arr, arg, self.theta, b0, c0])
                 for b0, b1 in bands])
             self._phase([(k.update, dim(b1 - b0, c1 - c0), [
                 bi["q"], bi["mx"], bi["my"], self._static[src], bb["q"], bb["mx"], bb["my"],
                 self.faces_x, self.faces_y, self.theta,
-                g["zx"], g["zy"], g["zxx"], g["zxy"], g["zyy"],
+                g["zx"], g["zy"], g["zxx"], g["zxy"], g["zyy"], g["c"], g["jac"], pv["vx"], pv["vy"], pv["r"],
                 self.dt_arr, self.real(a), self.real(b), arg,
                 bo["q"], bo["mx"], bo["my"], self._static[dst],
                 self.speed_max, int(last), self.negative_count, self.negative_mass, b0, c0, slot])

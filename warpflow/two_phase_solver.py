@@ -138,6 +138,8 @@ class TwoPhaseSolver:
         self.faces_x = wp.zeros((nface, self.ny, self.nx + 1), dtype=self.real, device=self.device)
         self.faces_y = wp.zeros((nface, self.ny + 1, self.nx), dtype=self.real, device=self.device)
         self.theta = wp.ones((2,) + shape, dtype=self.real, device=self.device)
+        # per stage: the primitives and Riemann invariant of each cell the stencils read
+        self.prim = wp.zeros((self.kernels.primitive_components,) + shape, dtype=self.real, device=self.device)
         self.time_arr = wp.zeros(1, dtype=wp.float64, device=self.device)
         self.dt_arr = wp.zeros(1, dtype=wp.float64, device=self.device)
         self.target_arr = wp.zeros(1, dtype=wp.float64, device=self.device)
@@ -508,20 +510,26 @@ class TwoPhaseSolver:
         stages = RK_STAGES[self.integrator]
         plan = [(0, 0, 1), (1, 0, 0)] if self.integrator == "rk2" else [(0, 0, 1), (1, 0, 2), (2, 0, 0)]
         bands = self._bands(r0, r1, c0, c1)
+        # the primitives of every cell a stencil of the region reads: two cells beyond it, in
+        # padded indices (GHOST = 2: always inside the padded array)
+        pr0, pr1, pc0, pc1 = r0 + GHOST - 2, r1 + GHOST + 2, c0 + GHOST - 2, c1 + GHOST + 2
+        prim_bands = self._bands(pr0, pr1, pc0, pc1)
         for n, ((a, b), (src, base, dst)) in enumerate(zip(stages, plan)):
             last = n == len(stages) - 1
             si, sb, so = self._buffers[src], self._buffers[base], self._buffers[dst]
+            self._phase([(k.primitives, (b1 - b0, pc1 - pc0), [si, g["zx"], g["zy"], self.params, self.prim, b0, pc0])
+                         for b0, b1 in prim_bands])
             self._phase([(k.face_x, (b1 - b0, c1 - c0 + 1), [
-                si, self._static[src], g["zx"], g["zy"], g["d_west"], g["d_east"], self.params, self.faces_x,
+                si, self.prim, self._static[src], g["zx"], g["zy"], g["d_west"], g["d_east"], self.params, self.faces_x,
                 b0, c0]) for b0, b1 in bands])
             self._phase([(k.face_y, (b1 - b0 + (b1 == r1), c1 - c0), [
-                si, self._static[src], g["zx"], g["zy"], g["d_south"], g["d_north"], self.params, self.faces_y,
+                si, self.prim, self._static[src], g["zx"], g["zy"], g["d_south"], g["d_north"], self.params, self.faces_y,
                 b0, c0]) for b0, b1 in bands])
             self._phase([(k.drain, (b1 - b0, c1 - c0), [
                 si, self.faces_x, self.faces_y, self.dt_arr, self.params, self.theta, b0, c0])
                 for b0, b1 in bands])
             self._phase([(k.update, (b1 - b0, c1 - c0), [
-                si, self._static[src], sb, self.faces_x, self.faces_y, self.theta,
+                si, self.prim, self._static[src], sb, self.faces_x, self.faces_y, self.theta,
                 g["zx"], g["zy"], g["zxx"], g["zxy"], g["zyy"],
                 self.dt_arr, self.real(a), self.real(b), self.params,
                 so, self._static[dst], self.speed_max, int(last),
