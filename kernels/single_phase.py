@@ -34,7 +34,9 @@ Discretisation in one sentence per term (derivations in docs/NUMERICS.md):
 * Coulomb friction is applied by clipping the Euler sub-step momentum (MODEL §5.5, §9 finding 14);
   a face between two cells that friction holds (or that are dry) gets no numerical diffusion
   (static-face rule, §9 finding 5).
-* Velocities are desingularised with a fixed depth, not a power of the grid spacing (§9 finding 1).
+* Velocities are desingularised with a fixed depth, not a power of the grid spacing (§9 finding 1),
+  except in a wet layer thinner than that depth, which keeps v = m / q, bounded by the
+  Riemann-invariant max principle of the update (EXT-6, docs/EXTREMES.md).
 """
 
 
@@ -150,8 +152,20 @@ def _build(opt: SinglePhaseOptions):
 
     @wp.func(module=module)
     def desingularised_velocity(h: real, hv: real, p: Params) -> real:
-        """v = sqrt(2) h (hv) / sqrt(h^4 + max(h^4, eps^4)), eps a fixed depth (MODEL §5.4, §9 finding 1)."""
+        """v = sqrt(2) h (hv) / sqrt(h^4 + max(h^4, eps^4)), eps a fixed depth (MODEL §5.4, §9 finding 1),
+        except in a wet layer below eps (dry depth < h < eps), which keeps v = hv / h (EXT-6).
+
+        There every stored momentum comes from ``update``, whose Riemann-invariant max principle
+        already bounds |m| / q, and the stored m = q v is then loaded back unchanged: the thin-layer
+        reset is idempotent. With the factor f = v_des / v < 1 the reset m := q v_des followed by
+        this load damped such a layer by f every stage (a friction (1 - f) / dt that grows without
+        bound as dt -> 0), freezing the rear of a draining film at eps / 2; storing the inverse of
+        the factor instead keeps the same velocities but a raw m / q of v / f (930-1545 m/s on the
+        film of EXT-6). Below the dry depth (m = 0 after every update) the formula still applies.
+        h >= eps keeps the formula, which equals hv / h there (bitwise as before)."""
         h4 = h * h * h * h
+        if h > p.dry_depth and h < p.desing_depth:
+            return hv / h
         return real(1.4142135623730951) * h * hv / wp.sqrt(h4 + wp.max(h4, p.desing_depth4))
 
     @wp.func(module=module)
@@ -876,12 +890,11 @@ def _build(opt: SinglePhaseOptions):
             mx_new = real(0.0)
             my_new = real(0.0)
             held = 1
-        elif q_new < p.desing_depth * jac0:
-            # thin layer: store the desingularised momentum, m = q v(q, m) (MODEL §5.4), so a
-            # film cannot hoard momentum that its fluxes never see
-            h_thin = q_new / jac0
-            mx_new = q_new * desingularised_velocity(h_thin, mx_new / jac0, p)
-            my_new = q_new * desingularised_velocity(h_thin, my_new / jac0, p)
+        # a thin layer (dry depth <= h < desingularisation depth) stores m = q v as computed: its
+        # speed is bounded above by the Riemann-invariant max principle, and desingularised_velocity
+        # loads it back as v = m / q, so the reset m := q v_des (MODEL §5.4) is the identity here
+        # instead of damping the layer by v_des / v every stage (EXT-6; the film cannot hoard a
+        # momentum its fluxes never see: they see exactly m / q)
         is_static = int(0)
         if held == 1 and mx_new == real(0.0) and my_new == real(0.0):
             is_static = 1

@@ -283,12 +283,13 @@ FINDINGS = {
     "EXT-5": "EXT-5 an open boundary is not outflow-only: the ghost copies the boundary cell's depth "
              "with its normal velocity clipped to 0, so the KT flux 0.5 q_b v_b carries mass in "
              "wherever the boundary cell moves into the domain (+1.3% of a dam break's volume in 16 s)",
-    "EXT-6": "EXT-6 (time step fixed: dt <= CFL sqrt(dx / (g sin theta)), first dt 0.09 s, speeds within "
-             "the bound) a 1e-6 m film on a 30 deg slope leaves a trail: after 20 s 84-85% of it lies in "
-             "the 8 cells at the downslope wall, not the >= 90% a sliding film reaches. The trail is "
-             "frozen at half the desingularisation depth: the thin-layer reset m := q v_des, desingularised "
-             "again at the next load, damps a layer below that depth by v_des/v (0.34) every stage "
-             "(removing it without hoarding raw speeds above the bound is open, docs/EXTREMES.md)",
+    "EXT-6": "EXT-6 (fixed: time step dt <= CFL sqrt(dx / (g sin theta)), first dt 0.09 s; a wet layer "
+             "below the desingularisation depth keeps v = m / q, bounded by the Riemann-invariant max "
+             "principle, so the thin-layer reset is idempotent: 96.7-97.1% at the wall) a 1e-6 m film on "
+             "a 30 deg slope left a trail: after 20 s 84-85% of it lay in the 8 cells at the downslope "
+             "wall, not the >= 90% a sliding film reaches. The trail was frozen at half the "
+             "desingularisation depth: the thin-layer reset m := q v_des, desingularised again at the "
+             "next load, damped a layer below that depth by v_des/v (0.34) every stage",
     "EXT-7": "EXT-7 the two-phase kernel has no bound on thin-cell speeds (the single-phase "
              "Riemann-invariant max principle): a mixture at a one-cell cliff reaches 6-7e3 m/s, on "
              "the spike its velocities overflow, and the time step collapses",

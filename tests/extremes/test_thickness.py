@@ -32,7 +32,7 @@ FILM_TIME = 20.0
 # (dry depth, desingularisation depth) relative to the film
 FILM_REGIMES = {
     "above": (1e-8, 1e-7),  # the film is an ordinary wet layer
-    "between": (5e-7, 5e-6),  # wet, but its velocity is desingularised (MODEL §9 finding 1)
+    "between": (5e-7, 5e-6),  # wet, below the desingularisation depth (v = m / q, Riemann-bounded: EXT-6)
     "below": (1e-5, 1e-4),  # the film is dry: no velocity, no sources
 }
 
@@ -78,16 +78,15 @@ def test_film_is_sound(regime, model, record_property):
 
 
 @pytest.mark.parametrize("regime, model", [
-    pytest.param("above", "granular", marks=finding("EXT-6")),
-    pytest.param("above", "fluid", marks=finding("EXT-6")),
+    ("above", "granular"), ("above", "fluid"),  # EXT-6: the idempotent thin-layer velocity fixed these
     ("between", "granular"), ("between", "fluid"), ("below", "granular"), ("below", "fluid"),
 ])
 def test_film_end_state(regime, model, record_property):
     """Above the thin-layer depths the film is an ordinary flow: in 20 s it slides at least
     g (sin - cos tan(delta)) t^2 / 2 = 360 m (granular) down the 64 m strip, so >= 90% of it lies
-    in the 8 cells at the downslope wall. Between them its velocity is desingularised by design:
-    it may lag but must not move upslope (centroid displacement >= 0). Below the dry depth it is
-    dry: exactly unchanged, no velocity."""
+    in the 8 cells at the downslope wall. Between them it is a thin layer (only twice the dry
+    depth, it stops where it spreads below it): it may lag but must not move upslope (centroid
+    displacement >= 0). Below the dry depth it is dry: exactly unchanged, no velocity."""
     m = film(regime, model)
     publish(record_property, m)
     if regime == "above":
