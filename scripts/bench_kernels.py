@@ -33,32 +33,39 @@ from warpflow.solver import Boundaries, SinglePhaseParameters, SinglePhaseSolver
 
 
 def bytes_per_cell_step(precision: str, stages: int = 2) -> int:
-    """Minimal device-memory traffic of one step per cell (each array once per kernel).
+    """Minimal device-memory traffic of one step per cell: every array element a kernel touches,
+    read (or written) once per kernel, however often its stencil reads it.
 
-    Per stage: face_x and face_y read the state (3) + static flag + geometry (4) and write 8
-    face components; drain reads q + 2 mass components and writes theta; update reads state
-    (3) + static + base (3) + 16 face components + 5 theta + 5 geometry and writes 3 + static.
+    Per stage: primitives reads the state (3), zx, zy, c, J and writes v_x, v_y and the Riemann
+    invariant; face_x and face_y each read q, v_x, v_y, the static flag, c, J, A_nn and the two
+    bed offsets and write 9 face components; drain reads q and one mass component per direction
+    and writes theta; update reads the state (3), static, base (3), 9 + 9 face components, theta,
+    7 geometry arrays (zx, zy, zxx, zxy, zyy, c, J) and the 3 primitives, and writes 3 + static.
     """
     r = 8 if precision == "float64" else 4
     i = 4
-    face = 2 * ((3 + 4) * r + i + 8 * r)
-    drain = (1 + 4) * r + r
-    update = (3 + 3 + 16 + 5 + 5) * r + i + 3 * r + i
-    return stages * (face + drain + update)
+    primitives = (3 + 4 + 3) * r
+    face = 2 * ((3 + 5 + 9) * r + i)
+    drain = (1 + 2 + 1) * r
+    update = (3 + 3 + 18 + 1 + 7 + 3 + 3) * r + 2 * i
+    return stages * (primitives + face + drain + update)
 
 
-def two_phase_bytes_per_cell_step(precision: str, fields: int, faces: int, stages: int = 2) -> int:
-    """The same minimal-traffic count for the two-phase kernels (``fields`` state components,
-    ``faces`` components per face): face_x/face_y read the state, the static flag and 4 geometry
-    arrays and write their faces; drain reads both phase masses and 2 x 2 mass components and
-    writes 2 factors; update reads state, base state, 2 x faces, 2 factors x 5 cells and 5
-    geometry arrays and writes the state and the static flag."""
+def two_phase_bytes_per_cell_step(precision: str, fields: int, faces: int, primitives: int,
+                                  stages: int = 2) -> int:
+    """The same count for the two-phase kernels (``fields`` state components, ``faces`` components
+    per face, ``primitives`` stored per cell): primitives reads the state and zx, zy and writes its
+    components; face_x/face_y read the primitives, the static flag and 2 bed offsets and write their
+    faces; drain reads both phase masses and one mass component per phase and direction and writes
+    2 factors; update reads state, primitives, static, base state, both face arrays, 2 factors and
+    5 geometry arrays and writes the state and the static flag."""
     r = 8 if precision == "float64" else 4
     i = 4
-    face = 2 * ((fields + 4) * r + i + faces * r)
-    drain = (2 + 4) * r + 2 * r
-    update = (2 * fields + 2 * faces + 10 + 5) * r + i + fields * r + i
-    return stages * (face + drain + update)
+    prim = (fields + 2 + primitives) * r
+    face = 2 * ((primitives + 2 + faces) * r + i)
+    drain = (2 + 4 + 2) * r
+    update = (2 * fields + primitives + 2 * faces + 2 + 5 + fields) * r + 2 * i
+    return stages * (prim + face + drain + update)
 
 
 def make_full_solver(n: int, precision: str, device: str, threads: int = 1):
@@ -166,7 +173,8 @@ def main(argv=None) -> list[dict]:
                 for thr in threads:
                     if model == "full":
                         s = make_full_solver(n, precision, args.device, thr)
-                        per_cell = two_phase_bytes_per_cell_step(precision, len(s.FIELDS), s.faces_x.shape[0])
+                        per_cell = two_phase_bytes_per_cell_step(precision, len(s.FIELDS), s.faces_x.shape[0],
+                                                                     s.kernels.primitive_components)
                     else:
                         s = make_solver(n, model, precision, args.device, thr)
                         per_cell = bytes_per_cell_step(precision)

@@ -3,13 +3,18 @@
 # /work/.library/device): Warp from the CUDA-only archive, data from .carry/data (made with
 # `python scripts/bench_scenes.py --prepare .carry/data` plus the Frank Slide .asc files).
 #   carry: [".carry"]; command: bash scripts/gpu_bench.sh
-# PARTS picks what runs (default all three, about 8 minutes): PARTS=ensemble bash scripts/gpu_bench.sh
+# PARTS picks what runs (default kernels scenes ensemble, about 8 minutes): PARTS=ensemble bash scripts/gpu_bench.sh
+#   snapshots: Colima with a snapshot every 10 s, written in the foreground and in the background
+#   baseline:  the kernel and scene benchmarks of an older tree in .carry/base/base.tar.xz (made with
+#              `git archive COMMIT kernels warpflow dem scripts pyproject.toml | xz > .carry/base/base.tar.xz`),
+#              in the same call, for ratios on the same card
 set -u
 PARTS=${PARTS:-kernels scenes ensemble}
 part() { case " $PARTS " in *" $1 "*) return 0 ;; *) return 1 ;; esac; }
 mkdir -p /tmp/site && xz -dc .carry/*.tar.xz | tar -xf - -C /tmp/site
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
 [ -f .carry/data/colima/colima_5m_epsg32613.npy.xz ] && xz -dkf .carry/data/colima/colima_5m_epsg32613.npy.xz  # 1.5 MB instead of 3.2 MB in the carry
+for f in .carry/data/frankslide/*.asc.xz; do [ -f "$f" ] && xz -dkf "$f"; done  # 0.1 MB instead of 0.6 MB
 OUT=${OUT:-/tmp/out}
 mkdir -p "$OUT"
 nvidia-smi --query-gpu=name,memory.total,clocks.max.memory --format=csv | tee "$OUT/gpu.txt"
@@ -23,3 +28,16 @@ part scenes && python3 scripts/bench_scenes.py --device cuda --data .carry/data 
 # members per hour, batched against one after another (docs/PERFORMANCE.md "Ensembles")
 part ensemble && python3 scripts/bench_ensemble.py --device cuda --data .carry/data --members 16 --hsiaolin-models granular full \
     --json "$OUT/ensemble.json" --csv "$OUT/ensemble.csv" 2>&1 | grep -v '^Warp\|^Module' | tee "$OUT/ensemble.txt"
+part snapshots && python3 scripts/bench_scenes.py --device cuda --data .carry/data --scenes colima hsiaolin \
+    --snapshot-check 10 --snapshot-dir /tmp/snapshots --json "$OUT/snapshots.json" 2>&1 | grep -v '^Warp\|^Module' \
+    | tee "$OUT/snapshots.txt"
+if part baseline && [ -f .carry/base/base.tar.xz ]; then
+    mkdir -p /tmp/base && xz -dc .carry/base/base.tar.xz | tar -xf - -C /tmp/base
+    base_data=$PWD/.carry/data
+    (cd /tmp/base && PYTHONPATH=/tmp/site:/tmp/base python3 scripts/bench_kernels.py --device cuda --models granular full \
+        --precision float32 --sizes 256 1024 4096 --csv "$OUT/base_kernels_f32.csv" 2>&1 | grep -v '^Warp\|^Module' \
+        | tee "$OUT/base_kernels_f32.txt")
+    (cd /tmp/base && PYTHONPATH=/tmp/site:/tmp/base python3 scripts/bench_scenes.py --device cuda --data "$base_data" \
+        --scenes chute frank hsiaolin --json "$OUT/base_scenes.json" 2>&1 | grep -v '^Warp\|^Module' \
+        | tee "$OUT/base_scenes.txt")
+fi
