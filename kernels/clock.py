@@ -12,6 +12,8 @@ from typing import Any
 
 import warp as wp
 
+wp.set_module_options({"enable_backward": False})  # forward only: no adjoint code to compile
+
 
 @wp.func
 def clock_step(

@@ -94,6 +94,8 @@ def _build(opt: SinglePhaseOptions):
     G = GHOST
     # one Warp module (one compile, cached on disk) per specialisation
     module = "warpflow_single_phase_" + hashlib.sha1(repr(opt).encode()).hexdigest()[:12]
+    # forward only: no adjoint code (a cold compile takes half the time or less)
+    wp.get_module(module).options["enable_backward"] = False
     limited = make_limiter(real, opt.limiter, opt.theta, module=module)
     vec4 = wp.types.vector(length=4, dtype=real)
 

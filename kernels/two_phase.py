@@ -144,6 +144,8 @@ def _build(opt: TwoPhaseOptions):
     blocked_rule = opt.blocked_face_rule
     G = GHOST
     module = "warpflow_two_phase_" + hashlib.sha1(repr(opt).encode()).hexdigest()[:12]
+    # forward only: no adjoint code (a cold compile takes half the time or less)
+    wp.get_module(module).options["enable_backward"] = False
     limited = make_limiter(real, opt.limiter, opt.theta, module=module)
 
     # ----------------------------------------------------------- component indices
