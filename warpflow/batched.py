@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .solver import GHOST, MAX_BANDS, MIN_BAND_CELLS, RK_STAGES, Boundaries, SinglePhaseParameters, \
-    SinglePhaseSolver, bed_geometry, init_cell_arrays, init_launch_settings, kernel_params
+    SinglePhaseSolver, bed_geometry, init_cell_arrays, init_launch_settings, kernel_params, launch
 
 #: Largest number of cells (members x grid) stepped in one batch; larger groups are split.
 MAX_BATCH_CELLS = 1 << 24
@@ -315,7 +315,7 @@ class BatchedSinglePhaseSolver:
         return list(zip(edges[:-1], edges[1:]))
 
     def _launch(self, kernel, dim, inputs):
-        self.wp.launch(kernel, dim=dim, inputs=inputs, device=self.device)
+        launch(self, kernel, dim, inputs)
 
     def _phase(self, launches):
         """Independent launches (bands of rows of every member): in worker threads on the CPU,

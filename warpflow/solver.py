@@ -168,6 +168,40 @@ def init_cell_arrays(solver, shape) -> None:
     solver.primitives = {name: wp.zeros(shape, dtype=solver.real, device=solver.device) for name in ("vx", "vy", "r")}
 
 
+def _argument_key(value):
+    """What identifies a launch argument: the object itself for arrays and structs (the solver
+    keeps them for its lifetime), the value for numbers."""
+    if isinstance(value, (bool, int, float, np.generic)):
+        return (type(value), value)
+    return id(value)
+
+
+#: Recorded CPU launches kept per solver (launch sets of the regions in use; oldest dropped first).
+MAX_RECORDED_LAUNCHES = 512
+
+
+def launch(solver, kernel, dim, inputs) -> None:
+    """``wp.launch`` on the solver's device. On the CPU a launch is recorded once per distinct
+    (kernel, dimensions, arguments) and replayed: a step repeats the same launches with the same
+    arrays until the active region changes, and replaying skips Warp's argument packing (about
+    50-70 us of Python per launch, more than a small kernel's work)."""
+    wp = solver.wp
+    if not solver.device.is_cpu:
+        wp.launch(kernel, dim=dim, inputs=inputs, device=solver.device)
+        return
+    key = (kernel, dim if isinstance(dim, int) else tuple(dim), tuple(_argument_key(x) for x in inputs))
+    commands = solver._commands
+    command = commands.get(key)
+    if command is None:
+        command = wp.launch(kernel, dim=dim, inputs=inputs, device=solver.device, record_cmd=True)
+        if len(commands) >= MAX_RECORDED_LAUNCHES:
+            commands.pop(next(iter(commands)))
+        commands[key] = (command, inputs)  # the inputs keep the ids of the key alive
+    else:
+        command = command[0]
+    command.launch()
+
+
 def init_launch_settings(solver, threads: int, active_region: bool) -> None:
     """How a solver launches (shared by SinglePhaseSolver, TwoPhaseSolver and BatchedSolver):
     CPU worker threads for row bands (Warp releases the GIL during a CPU launch), the active
@@ -182,6 +216,7 @@ def init_launch_settings(solver, threads: int, active_region: bool) -> None:
     solver.region_refresh = 8 if solver.device.is_cpu else 32
     solver.use_graphs = True
     solver._graphs = {}
+    solver._commands = {}  # recorded CPU launches (`launch`)
 
 
 class SinglePhaseSolver:
@@ -425,7 +460,7 @@ class SinglePhaseSolver:
                 max(0, cmin - halo), min(self.nx, cmax + 1 + halo))
 
     def _launch(self, kernel, dim, inputs):
-        self.wp.launch(kernel, dim=dim, inputs=inputs, device=self.device)
+        launch(self, kernel, dim, inputs)
 
     def _bands(self, r0: int, r1: int, c0: int, c1: int):
         n = max(1, min(self.threads, MAX_BANDS, (r1 - r0) * (c1 - c0) // MIN_BAND_CELLS))

@@ -1,0 +1,96 @@
+"""Where a step's time goes: the wall time of each kernel of one step, per model and grid size.
+
+    python scripts/bench_breakdown.py [--device cpu|cuda] [--sizes 1024 4096] [--models granular full]
+        [--precision float32] [--steps 20] [--csv FILE]
+
+Each launch of a step is timed on its own (the device is synchronised before and after it, so
+on CUDA the numbers include no overlap and a few microseconds of synchronisation each; the step
+itself runs as a CUDA graph in scripts/bench_kernels.py). Prints, per kernel, the milliseconds
+per step, the share of the step and cell-updates/s of that kernel alone; the grids are those of
+bench_kernels.py (a pile covering most of a 5 degree plane, every cell active).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import statistics
+import sys
+import time
+from collections import defaultdict
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from bench_kernels import make_full_solver, make_solver  # noqa: E402
+
+
+def breakdown(solver, steps: int) -> dict[str, float]:
+    """Median seconds per step spent in each kernel (by kernel name), over ``steps`` steps."""
+    wp = solver.wp
+    device = solver.device
+    solver.use_graphs = False
+    solver.advance(1e30, max_steps=2)  # compile and warm up
+    per_step: dict[str, list[float]] = defaultdict(list)
+    original = solver._launch
+    current: dict[str, float] = defaultdict(float)
+
+    def timed(kernel, dim, inputs):
+        wp.synchronize_device(device)
+        t0 = time.perf_counter()
+        original(kernel, dim, inputs)
+        wp.synchronize_device(device)
+        current[kernel.key.split("__")[-1]] += time.perf_counter() - t0
+
+    solver._launch = timed
+    try:
+        for _ in range(steps):
+            current.clear()
+            solver.advance(1e30, max_steps=1)
+            for name, seconds in current.items():
+                per_step[name].append(seconds)
+    finally:
+        solver._launch = original
+    return {name: statistics.median(v) for name, v in per_step.items()}
+
+
+def main(argv=None) -> list[dict]:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--sizes", type=int, nargs="+", default=None)
+    ap.add_argument("--models", nargs="+", default=["granular", "full"], choices=("granular", "fluid", "full"))
+    ap.add_argument("--precision", default="float32", choices=("float32", "float64"))
+    ap.add_argument("--steps", type=int, default=20)
+    ap.add_argument("--quick", action="store_true", help="a 32^2 grid and 3 steps (a smoke test)")
+    ap.add_argument("--csv", default=None)
+    args = ap.parse_args(argv)
+    cuda = args.device.startswith("cuda")
+    sizes = args.sizes or ([32] if args.quick else ([1024, 4096] if cuda else [256, 512]))
+    steps = 3 if args.quick else args.steps
+    rows = []
+    for model in args.models:
+        for n in sizes:
+            if model == "full":
+                solver = make_full_solver(n, args.precision, args.device)
+            else:
+                solver = make_solver(n, model, args.precision, args.device, threads=1)
+            times = breakdown(solver, steps)
+            total = sum(times.values())
+            print(f"{model} {args.precision} {n}^2 on {args.device}: {total * 1e3:.3f} ms per step (kernels timed one by one)")
+            for name, seconds in sorted(times.items(), key=lambda kv: -kv[1]):
+                row = {"model": model, "precision": args.precision, "n": n, "device": args.device, "kernel": name,
+                       "ms_per_step": seconds * 1e3, "share": seconds / total,
+                       "cell_updates_per_s": n * n / seconds}
+                rows.append(row)
+                print(f"    {name:>18} {seconds * 1e3:9.3f} ms  {100 * seconds / total:5.1f} %")
+    if args.csv:
+        with open(args.csv, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=list(rows[0]))
+            w.writeheader()
+            w.writerows(rows)
+    return rows
+
+
+if __name__ == "__main__":
+    main()
