@@ -29,7 +29,7 @@ part scenes && python3 scripts/bench_scenes.py --device cuda --data .carry/data 
 part ensemble && python3 scripts/bench_ensemble.py --device cuda --data .carry/data --members 16 --hsiaolin-models granular full \
     --json "$OUT/ensemble.json" --csv "$OUT/ensemble.csv" 2>&1 | grep -v '^Warp\|^Module' | tee "$OUT/ensemble.txt"
 part breakdown && python3 scripts/bench_breakdown.py --device cuda --sizes 1024 4096 --models granular full \
-    --csv "$OUT/breakdown.csv" 2>&1 | grep -v '^Warp\\|^Module' | tee "$OUT/breakdown.txt"
+    --csv "$OUT/breakdown.csv" 2>&1 | grep -v '^Warp\|^Module' | tee "$OUT/breakdown.txt"
 part snapshots && python3 scripts/bench_scenes.py --device cuda --data .carry/data --scenes colima hsiaolin \
     --snapshot-check 10 --snapshot-dir /tmp/snapshots --json "$OUT/snapshots.json" 2>&1 | grep -v '^Warp\|^Module' \
     | tee "$OUT/snapshots.txt"
