@@ -3,6 +3,7 @@
 # /work/.library/device): Warp from the CUDA-only archive, data from .carry/data (made with
 # `python scripts/bench_scenes.py --prepare .carry/data` plus the Frank Slide .asc files).
 #   carry: [".carry"]; command: bash scripts/gpu_bench.sh
+# SIZES, SCENES, SNAPSHOT_SCENES, BREAKDOWN_SIZES narrow the parts; F64=0 skips the float64 kernels.
 # PARTS picks what runs (default kernels scenes ensemble, about 8 minutes): PARTS=ensemble bash scripts/gpu_bench.sh
 #   snapshots: Colima with a snapshot every 10 s, written in the foreground and in the background
 #   baseline:  the kernel and scene benchmarks of an older tree in .carry/base/base.tar.xz (made with
@@ -19,25 +20,25 @@ OUT=${OUT:-/tmp/out}
 mkdir -p "$OUT"
 nvidia-smi --query-gpu=name,memory.total,clocks.max.memory --format=csv | tee "$OUT/gpu.txt"
 git rev-parse HEAD 2>/dev/null | tee -a "$OUT/gpu.txt"
-part kernels && python3 scripts/bench_kernels.py --device cuda --models granular full --precision float32 \
+part kernels && python3 scripts/bench_kernels.py --device cuda --models granular full --precision float32 ${SIZES:+--sizes $SIZES} \
     --csv "$OUT/kernels_f32.csv" 2>&1 | grep -v '^Warp\|^Module' | tee "$OUT/kernels_f32.txt"
-part kernels && python3 scripts/bench_kernels.py --device cuda --models granular full --precision float64 \
+part kernels && [ "${F64:-1}" = 1 ] && python3 scripts/bench_kernels.py --device cuda --models granular full --precision float64 \
     --sizes 1024 2048 4096 --csv "$OUT/kernels_f64.csv" 2>&1 | grep -v '^Warp\|^Module' | tee "$OUT/kernels_f64.txt"
-part scenes && python3 scripts/bench_scenes.py --device cuda --data .carry/data --scenes chute frank hsiaolin colima \
+part scenes && python3 scripts/bench_scenes.py --device cuda --data .carry/data --scenes ${SCENES:-chute frank hsiaolin colima} \
     --active-region-check 20 --maps "$OUT/maps" --json "$OUT/scenes.json" 2>&1 | grep -v '^Warp\|^Module' | tee "$OUT/scenes.txt"
 # members per hour, batched against one after another (docs/PERFORMANCE.md "Ensembles")
 part ensemble && python3 scripts/bench_ensemble.py --device cuda --data .carry/data --members 16 --hsiaolin-models granular full \
     --json "$OUT/ensemble.json" --csv "$OUT/ensemble.csv" 2>&1 | grep -v '^Warp\|^Module' | tee "$OUT/ensemble.txt"
-part breakdown && python3 scripts/bench_breakdown.py --device cuda --sizes 1024 4096 --models granular full \
+part breakdown && python3 scripts/bench_breakdown.py --device cuda --sizes ${BREAKDOWN_SIZES:-1024 4096} --models granular full \
     --csv "$OUT/breakdown.csv" 2>&1 | grep -v '^Warp\|^Module' | tee "$OUT/breakdown.txt"
-part snapshots && python3 scripts/bench_scenes.py --device cuda --data .carry/data --scenes colima hsiaolin \
+part snapshots && python3 scripts/bench_scenes.py --device cuda --data .carry/data --scenes ${SNAPSHOT_SCENES:-colima hsiaolin} \
     --snapshot-check 10 --snapshot-dir /tmp/snapshots --json "$OUT/snapshots.json" 2>&1 | grep -v '^Warp\|^Module' \
     | tee "$OUT/snapshots.txt"
 if part baseline && [ -f .carry/base/base.tar.xz ]; then
     mkdir -p /tmp/base && xz -dc .carry/base/base.tar.xz | tar -xf - -C /tmp/base
     base_data=$PWD/.carry/data
     (cd /tmp/base && PYTHONPATH=/tmp/site:/tmp/base python3 scripts/bench_kernels.py --device cuda --models granular full \
-        --precision float32 --sizes 256 1024 4096 --csv "$OUT/base_kernels_f32.csv" 2>&1 | grep -v '^Warp\|^Module' \
+        --precision float32 --sizes ${SIZES:-256 1024 4096} --csv "$OUT/base_kernels_f32.csv" 2>&1 | grep -v '^Warp\|^Module' \
         | tee "$OUT/base_kernels_f32.txt")
     (cd /tmp/base && PYTHONPATH=/tmp/site:/tmp/base python3 scripts/bench_scenes.py --device cuda --data "$base_data" \
         --scenes chute frank hsiaolin --json "$OUT/base_scenes.json" 2>&1 | grep -v '^Warp\|^Module' \
