@@ -33,7 +33,8 @@ Discretisation in one sentence per term (derivations in docs/NUMERICS.md):
   draining, clips, bounds) then decide identically in a mirrored or transposed run.
 * Coulomb friction is applied by clipping the Euler sub-step momentum (MODEL §5.5, §9 finding 14);
   a face between two cells that friction holds (or that are dry) gets no numerical diffusion
-  (static-face rule, §9 finding 5).
+  (static-face rule, §9 finding 5); the edge of a held layer next to a dry cell feels the
+  dry-bed pressure where that push alone exceeds the Coulomb limit (EXT-1, docs/EXTREMES.md).
 * Velocities are desingularised with a fixed depth, not a power of the grid spacing (§9 finding 1),
   except in a wet layer thinner than that depth, which keeps v = m / q, bounded by the
   Riemann-invariant max principle of the update (EXT-6, docs/EXTREMES.md).
@@ -362,9 +363,10 @@ def _build(opt: SinglePhaseOptions):
     @wp.func(module=module)
     def face_from_stencil(
         h: vec4, c: vec4, jac: vec4, ann: vec4, dminus: vec4, dplus: vec4, vn: vec4, vt: vec4,
-        static_left: int, static_right: int, p: Params,
+        static_left: int, static_right: int, inv_delta: real, p: Params,
     ):
-        """Everything about the face between stencil cells 1 (left) and 2 (right) of 0..3.
+        """Everything about the face between stencil cells 1 (left) and 2 (right) of 0..3
+        (``inv_delta``: 1 / the cell spacing along the normal).
 
         Returns (mass flux, normal-momentum flux, tangential-momentum flux, pressure moment S
         for the left cell, left inner depth, left effective bed, right inner depth, right
@@ -398,8 +400,27 @@ def _build(opt: SinglePhaseOptions):
                 # between two held cells each feels its own hydrostatic pressure only: the mean
                 # of both sides would push a thin rim cell with half its thick neighbour's load
                 # (an O(dx) artefact of the central average) beyond what friction holds
-                moment_left = (c[1] * hL) * (c[1] * hL)
-                moment_right = (c[2] * hR) * (c[2] * hR)
+                own_left = (c[1] * hL) * (c[1] * hL)
+                own_right = (c[2] * hR) * (c[2] * hR)
+                moment_left = own_left
+                moment_right = own_right
+                # the edge of a held layer next to a dry cell (EXT-1): the dry-bed pressure there
+                # (the central mean, half the rim's own load) leaves the rim a push of
+                # K g (c h_f)^2 / (4 Delta) per unit area. Where that push alone exceeds the
+                # Coulomb limit tan(delta) g h of the rim, the edge is steeper than any sub-grid
+                # ramp friction could hold (a tall face, not a thin layer's grid-scale margin):
+                # the rim feels it and friction in `update` decides. The face still gets no
+                # diffusion, so nothing moves unless the rim's momentum does. (Added to the gravity
+                # of a rim on a bed just below delta, any push tips a held thin layer: two rim
+                # cells of the Frank Slide layer at 34.75 and 34.87 deg, then the whole layer)
+                k_rim = earth_pressure_coefficient(real(1.0), p)
+                limit = real(4.0) * p.tan_basal
+                if h[1] > p.dry_depth and h[2] <= p.dry_depth:
+                    if k_rim * own_left * inv_delta > limit * h[1]:
+                        moment_left = moment
+                if h[2] > p.dry_depth and h[1] <= p.dry_depth:
+                    if k_rim * own_right * inv_delta > limit * h[2]:
+                        moment_right = moment
         return f0, f1, f2, moment_left, hL, bL, hR, bR, moment_right
 
     @wp.func(module=module)
@@ -544,7 +565,7 @@ def _build(opt: SinglePhaseOptions):
             dp[k] = d_east[row, col]
         f0, f1, f2, moment, hl, bl, hr, br, moment_r = face_from_stencil(
             h, c, jac, ann, dm, dp, vn, vt,
-            static_flags[row, i + G - 1], static_flags[row, i + G], p)
+            static_flags[row, i + G - 1], static_flags[row, i + G], p.inv_dx, p)
         f0, f1, f2 = outflow_only(f0, f1, f2, i, q.shape[1] - 2 * G, p.open_sides[0], p.open_sides[1])
         faces[0, j, i] = f0
         faces[1, j, i] = f1
@@ -606,7 +627,7 @@ def _build(opt: SinglePhaseOptions):
             dp[k] = d_north[row, col]
         f0, f1, f2, moment, hl, bl, hr, br, moment_r = face_from_stencil(
             h, c, jac, ann, dm, dp, vn, vt,
-            static_flags[j + G - 1, col], static_flags[j + G, col], p)
+            static_flags[j + G - 1, col], static_flags[j + G, col], p.inv_dy, p)
         f0, f1, f2 = outflow_only(f0, f1, f2, j - base, rows - 2 * G, p.open_sides[2], p.open_sides[3])
         faces[0, j, i] = f0
         faces[1, j, i] = f1

@@ -260,9 +260,10 @@ def assert_sound(m: Measured) -> None:
 # numbers). A test that fails because of one is marked xfail(strict=True) with its id: it keeps
 # measuring and turns into a failure (XPASS) the day the defect is fixed; then remove the marker.
 FINDINGS = {
-    "EXT-1": "EXT-1 a flat-topped granular block never collapses: the static-face rule treats its dry "
-             "neighbours as held cells, so its edge cell feels only its own pressure on both faces "
-             "(a 200 m block on a 10 deg slope with delta = 20 deg stays exactly at rest)",
+    "EXT-1": "EXT-1 (fixed: a held rim next to a dry cell feels the dry-bed pressure where that push alone "
+             "exceeds its Coulomb limit, K (c h)^2 / Delta > 4 tan(delta) h) a flat-topped granular block "
+             "never collapsed: the static-face rule treated its dry neighbours as held cells, so its edge "
+             "cell felt only its own pressure on both faces",
     "EXT-2": "EXT-2 at a one-cell cliff (J jumps from 1.15 to 10 and back to 1) the KT diffusion acts "
              "on mass in units J_f^2 c h but on momentum in units J h v, so in the cliff cell it removes "
              "momentum about 3x faster than mass: a numerical drag that holds the water on the 84 deg "

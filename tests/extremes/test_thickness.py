@@ -171,7 +171,6 @@ def test_tall_granular_block_is_sound(record_property):
     assert_sound(m)
 
 
-@finding("EXT-1")
 def test_tall_granular_block_collapses(record_property):
     """A 200 m vertical face of grains cannot stand: its edge feels a pressure gradient of order
     g h / dx, far beyond what Coulomb friction (tan 20 deg) holds, so the block spreads; in 10 s a
