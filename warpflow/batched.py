@@ -255,19 +255,16 @@ class BatchedSinglePhaseSolver:
     # ------------------------------------------------------------------ stepping
 
     def _fill_ghosts(self, b: int):
-        wp = self.wp
         buf = self._buffers[b]
         bd = self.boundaries
         # west/east ghost columns row by row: every padded row of every member (the kernel is the
         # single-grid one; each row only reads itself)
-        wp.launch(self.kernels.fill_ghosts_x, dim=(self.members * self.member_rows, 2 * GHOST),
-                  inputs=[buf["q"], buf["mx"], buf["my"], self._static[b],
-                          self.geometry["zx"], self.geometry["zy"], self.nx, int(bd.west), int(bd.east)],
-                  device=self.device)
-        wp.launch(self.kernels.fill_ghosts_y, dim=(self.members, 2 * GHOST, self.nx + 2 * GHOST),
-                  inputs=[buf["q"], buf["mx"], buf["my"], self._static[b],
-                          self.geometry["zx"], self.geometry["zy"], self.ny, int(bd.south), int(bd.north)],
-                  device=self.device)
+        launch(self, self.kernels.fill_ghosts_x, (self.members * self.member_rows, 2 * GHOST), [
+            buf["q"], buf["mx"], buf["my"], self._static[b],
+            self.geometry["zx"], self.geometry["zy"], self.nx, int(bd.west), int(bd.east)])
+        launch(self, self.kernels.fill_ghosts_y, (self.members, 2 * GHOST, self.nx + 2 * GHOST), [
+            buf["q"], buf["mx"], buf["my"], self._static[b],
+            self.geometry["zx"], self.geometry["zy"], self.ny, int(bd.south), int(bd.north)])
 
     def full_region(self):
         return (0, self.ny, 0, self.nx)
@@ -308,7 +305,8 @@ class BatchedSinglePhaseSolver:
         r0, r1, c0, c1 = region
         return (r0 // q * q, min(self.ny, -(-r1 // q) * q), c0 // q * q, min(self.nx, -(-c1 // q) * q))
 
-    def _bands(self, r0: int, r1: int, c0: int, c1: int):
+    def _bands(self, r0: int, r1: int, c0: int, c1: int, balance: bool = False):
+        """Even row bands (``balance`` is ignored: a row holds every member's cells)."""
         cells = self.members * (r1 - r0) * (c1 - c0)
         n = max(1, min(self.threads, MAX_BANDS, r1 - r0, cells // MIN_BAND_CELLS))
         edges = [r0 + (r1 - r0) * k // n for k in range(n + 1)]

@@ -15,7 +15,8 @@ import numpy as np
 from .dem.metrics import pad_bed, terrain_metrics
 
 MAX_BANDS = 64  # reduction slots: one per band of rows launched from its own CPU thread
-MIN_BAND_CELLS = 1 << 15  # below this many cells per band, threads cost more than they save
+MIN_BAND_CELLS = 1 << 12  # below this many cells per band, threads cost more than they save
+WET_CELL_COST = 8  # a cell with mass against an empty one (early exits), for balancing the bands
 GHOST = 2  # must equal kernels.single_phase.GHOST (checked at construction)
 
 # SSP Runge-Kutta stages as (base_weight, stage_weight): U_out = a U^n + b (U_in + dt L(U_in))
@@ -413,17 +414,14 @@ class SinglePhaseSolver:
     # ------------------------------------------------------------------ stepping
 
     def _fill_ghosts(self, b: int):
-        wp = self.wp
         buf = self._buffers[b]
         bd = self.boundaries
-        wp.launch(self.kernels.fill_ghosts_x, dim=(self.ny + 2 * GHOST, 2 * GHOST),
-                  inputs=[buf["q"], buf["mx"], buf["my"], self._static[b],
-                          self.geometry["zx"], self.geometry["zy"], self.nx, int(bd.west), int(bd.east)],
-                  device=self.device)
-        wp.launch(self.kernels.fill_ghosts_y, dim=(2 * GHOST, self.nx + 2 * GHOST),
-                  inputs=[buf["q"], buf["mx"], buf["my"], self._static[b],
-                          self.geometry["zx"], self.geometry["zy"], self.ny, int(bd.south), int(bd.north)],
-                  device=self.device)
+        launch(self, self.kernels.fill_ghosts_x, (self.ny + 2 * GHOST, 2 * GHOST), [
+            buf["q"], buf["mx"], buf["my"], self._static[b],
+            self.geometry["zx"], self.geometry["zy"], self.nx, int(bd.west), int(bd.east)])
+        launch(self, self.kernels.fill_ghosts_y, (2 * GHOST, self.nx + 2 * GHOST), [
+            buf["q"], buf["mx"], buf["my"], self._static[b],
+            self.geometry["zx"], self.geometry["zy"], self.ny, int(bd.south), int(bd.north)])
 
     def _initial_speed(self):
         wp = self.wp
@@ -462,10 +460,26 @@ class SinglePhaseSolver:
     def _launch(self, kernel, dim, inputs):
         launch(self, kernel, dim, inputs)
 
-    def _bands(self, r0: int, r1: int, c0: int, c1: int):
+    def _bands(self, r0: int, r1: int, c0: int, c1: int, balance: bool = True):
+        """Row bands of the region for the CPU worker threads. With ``balance`` their edges split
+        the estimated work evenly rather than the rows: a cell with mass costs about WET_CELL_COST
+        times an empty one (dry faces and empty cells exit early), so even rows would leave one
+        thread waiting for the band holding the flow. (Results do not depend on the bands.)"""
         n = max(1, min(self.threads, MAX_BANDS, (r1 - r0) * (c1 - c0) // MIN_BAND_CELLS))
+        if n == 1:
+            return [(r0, r1)]
         edges = [r0 + (r1 - r0) * k // n for k in range(n + 1)]
+        if balance:
+            wet = np.count_nonzero(self._mass_window(r0, r1, c0, c1) > 0, axis=1)
+            work = np.cumsum((c1 - c0) + (WET_CELL_COST - 1) * wet)
+            cuts = np.searchsorted(work, work[-1] * np.arange(1, n) / n)
+            edges = [r0] + [r0 + int(k) + 1 for k in cuts] + [r1]
+            edges = sorted(set(min(max(e, r0), r1) for e in edges))
         return list(zip(edges[:-1], edges[1:]))
+
+    def _mass_window(self, r0: int, r1: int, c0: int, c1: int) -> np.ndarray:
+        """The mass of the cells of a region at the start of the step (a view, CPU only)."""
+        return self.state["q"].numpy()[r0 + GHOST:r1 + GHOST, c0 + GHOST:c1 + GHOST]
 
     def _phase(self, launches):
         """Run independent launches (bands of one kernel): in worker threads on the CPU (Warp
@@ -474,7 +488,9 @@ class SinglePhaseSolver:
             for launch in launches:
                 self._launch(*launch)
             return
-        for f in [self._pool.submit(self._launch, *launch) for launch in launches]:
+        futures = [self._pool.submit(self._launch, *launch) for launch in launches[1:]]
+        self._launch(*launches[0])  # the calling thread takes the first band
+        for f in futures:
             f.result()
 
     def _step_launches(self, region):
@@ -492,7 +508,7 @@ class SinglePhaseSolver:
         # the primitives of every cell a stencil of the region reads: two cells beyond it
         # (faces), in padded indices (GHOST = 2: always inside the padded array)
         pr0, pr1, pc0, pc1 = r0 + GHOST - 2, r1 + GHOST + 2, c0 + GHOST - 2, c1 + GHOST + 2
-        prim_bands = self._bands(pr0, pr1, pc0, pc1)
+        prim_bands = self._bands(pr0, pr1, pc0, pc1, balance=False)
         pv = self.primitives
         for n, ((a, b), (src, base, dst)) in enumerate(zip(stages, plan)):
             last = n == len(stages) - 1

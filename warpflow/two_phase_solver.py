@@ -15,7 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .solver import GHOST, MAX_BANDS, RK_STAGES, Boundaries, SinglePhaseSolver, bed_geometry, init_launch_settings
+from .solver import GHOST, MAX_BANDS, RK_STAGES, Boundaries, SinglePhaseSolver, bed_geometry, init_launch_settings, \
+    launch
 
 
 @dataclass(frozen=True)
@@ -438,17 +439,14 @@ class TwoPhaseSolver:
     # ------------------------------------------------------------------ stepping
 
     def _fill_ghosts(self, b: int):
-        wp = self.wp
         bd = self.boundaries
         g = self.geometry
-        wp.launch(self.kernels.fill_ghosts_x, dim=(self.ny + 2 * GHOST, 2 * GHOST),
-                  inputs=[self._buffers[b], self._static[b], g["zx"], g["zy"], g["rise_x"], self.nx,
-                          int(bd.west), int(bd.east)],
-                  device=self.device)
-        wp.launch(self.kernels.fill_ghosts_y, dim=(2 * GHOST, self.nx + 2 * GHOST),
-                  inputs=[self._buffers[b], self._static[b], g["zx"], g["zy"], g["rise_y"], self.ny,
-                          int(bd.south), int(bd.north)],
-                  device=self.device)
+        launch(self, self.kernels.fill_ghosts_x, (self.ny + 2 * GHOST, 2 * GHOST), [
+            self._buffers[b], self._static[b], g["zx"], g["zy"], g["rise_x"], self.nx,
+            int(bd.west), int(bd.east)])
+        launch(self, self.kernels.fill_ghosts_y, (2 * GHOST, self.nx + 2 * GHOST), [
+            self._buffers[b], self._static[b], g["zx"], g["zy"], g["rise_y"], self.ny,
+            int(bd.south), int(bd.north)])
 
     def _initial_speed(self):
         self.speed_max.zero_()
@@ -463,6 +461,12 @@ class TwoPhaseSolver:
     full_region = SinglePhaseSolver.full_region
     _launch = SinglePhaseSolver._launch
     _bands = SinglePhaseSolver._bands
+
+    def _mass_window(self, r0: int, r1: int, c0: int, c1: int) -> np.ndarray:
+        """Both phases' mass of the cells of a region at the start of the step (CPU only)."""
+        s = self.state.numpy()
+        window = (slice(r0 + GHOST, r1 + GHOST), slice(c0 + GHOST, c1 + GHOST))
+        return s[(0,) + window] + s[(1,) + window]
     _phase = SinglePhaseSolver._phase
     _quantised = SinglePhaseSolver._quantised
     _replay = SinglePhaseSolver._replay
@@ -513,7 +517,7 @@ class TwoPhaseSolver:
         # the primitives of every cell a stencil of the region reads: two cells beyond it, in
         # padded indices (GHOST = 2: always inside the padded array)
         pr0, pr1, pc0, pc1 = r0 + GHOST - 2, r1 + GHOST + 2, c0 + GHOST - 2, c1 + GHOST + 2
-        prim_bands = self._bands(pr0, pr1, pc0, pc1)
+        prim_bands = self._bands(pr0, pr1, pc0, pc1, balance=False)
         for n, ((a, b), (src, base, dst)) in enumerate(zip(stages, plan)):
             last = n == len(stages) - 1
             si, sb, so = self._buffers[src], self._buffers[base], self._buffers[dst]
