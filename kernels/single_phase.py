@@ -34,7 +34,9 @@ Discretisation in one sentence per term (derivations in docs/NUMERICS.md):
 * Coulomb friction is applied by clipping the Euler sub-step momentum (MODEL §5.5, §9 finding 14);
   a face between two cells that friction holds (or that are dry) gets no numerical diffusion
   (static-face rule, §9 finding 5); the edge of a held layer next to a dry cell feels the
-  dry-bed pressure where that push alone exceeds the Coulomb limit (EXT-1, docs/EXTREMES.md).
+  dry-bed pressure where that push alone exceeds the Coulomb limit (EXT-1, docs/EXTREMES.md); a
+  face between a moving and a held wet cell, or one whose reconstructed surface step opposes that
+  of the cell averages, passes donor-cell advection only (EXT-3, docs/EXTREMES.md).
 * Velocities are desingularised with a fixed depth, not a power of the grid spacing (§9 finding 1),
   except in a wet layer thinner than that depth, which keeps v = m / q, bounded by the
   Riemann-invariant max principle of the update (EXT-6, docs/EXTREMES.md).
@@ -51,6 +53,10 @@ from .limiters import make_limiter
 
 GHOST = 2
 FACE_COMPONENTS = 9
+# kinds of face under the static-face rule (granular; face_from_stencil, face_flux)
+FACE_HELD = wp.constant(1)  # two held (or dry) cells
+FACE_AGAINST_HELD = wp.constant(2)  # a moving wet cell against a held wet one
+FACE_UPHILL = wp.constant(3)  # a face whose surface step opposes that of the cell averages
 
 
 @dataclass(frozen=True)
@@ -290,7 +296,7 @@ def _build(opt: SinglePhaseOptions):
     def face_flux(
         hL: real, vnL: real, vtL: real, cL: real, jL: real, annL: real,
         hR: real, vnR: real, vtR: real, cR: real, jR: real, annR: real,
-        both_static: int, p: Params,
+        face_kind: int, p: Params,
     ):
         """Numerical flux through one face, normal direction n, tangential t (x written once).
 
@@ -299,6 +305,9 @@ def _build(opt: SinglePhaseOptions):
         KT: H = (F_L + F_R)/2 - a/2 (U_R - U_L); central-upwind (Kurganov-Noelle-Petrova 2001):
         H = (a+ F_L - a- F_R)/(a+ - a-) + a+ a-/(a+ - a-) (U_R - U_L).  The mass jump is taken
         in w (times J_f^2 = J_f / c_f) so that a lake at rest has no numerical diffusion.
+        ``face_kind`` (granular, static-face rule; set by face_from_stencil): 0 the plain flux,
+        FACE_HELD no diffusion, FACE_AGAINST_HELD and FACE_UPHILL the donor-cell (upwind)
+        advective flux without diffusion.
         """
         qL = jL * hL
         qR = jR * hR
@@ -314,11 +323,27 @@ def _build(opt: SinglePhaseOptions):
         fR1 = fR0 * vnR
         fL2 = fL0 * vtL
         fR2 = fR0 * vtR
+        if wp.static(static_rule):
+            if face_kind == FACE_AGAINST_HELD or face_kind == FACE_UPHILL:
+                # advection only, from the side(s) whose flow enters the face (donor cell): no
+                # diffusion at either side's wave speed. Against a held cell that diffusion moved
+                # mass out of a body at rest and cancelled the moving cell's advection into it; at
+                # a spurious surface step (FACE_UPHILL) it pumped mass back up the step (EXT-3)
+                u0 = wp.max(fL0, real(0.0)) + wp.min(fR0, real(0.0))
+                u1 = real(0.0)
+                u2 = real(0.0)
+                if fL0 > real(0.0):
+                    u1 = u1 + fL1
+                    u2 = u2 + fL2
+                if fR0 < real(0.0):
+                    u1 = u1 + fR1
+                    u2 = u2 + fR2
+                return u0, u1, u2, real(0.5) * (xL + xR)
         if wp.static(central_upwind):
             ap = wp.max(wp.max(vnL + sL, vnR + sR), real(0.0))
             am = wp.min(wp.min(vnL - sL, vnR - sR), real(0.0))
             if wp.static(static_rule):
-                if both_static == 1:
+                if face_kind == FACE_HELD:
                     ap = real(0.0)
                     am = real(0.0)
             span = ap - am
@@ -334,7 +359,7 @@ def _build(opt: SinglePhaseOptions):
                     wl * xL + wr * xR)
         a = wp.max(wp.abs(vnL) + sL, wp.abs(vnR) + sR)
         if wp.static(static_rule):
-            if both_static == 1:
+            if face_kind == FACE_HELD:
                 a = real(0.0)
         half_a = real(0.5) * a
         return (real(0.5) * (fL0 + fR0) - half_a * dw,
@@ -391,8 +416,31 @@ def _build(opt: SinglePhaseOptions):
             vnm2 = real(0.0)
             vtm2 = real(0.0)
         both_static = static_left * static_right
+        face_kind = int(0)
+        if wp.static(static_rule):
+            if both_static == 1:
+                face_kind = FACE_HELD
+            elif static_left != static_right and h[1] > p.dry_depth and h[2] > p.dry_depth:
+                # a moving cell against a friction-held one (EXT-3): the held cell is a body at
+                # rest, not a wave-carrying state, until its own yield test in `update` lets it
+                # go. It sends nothing and receives what the moving side advects into it; the
+                # moving side meets it as a wall (its own pressure), the held side feels the mean
+                face_kind = FACE_AGAINST_HELD
+            else:
+                # the jump of w = z + c h between the cell centres (zc_R - zc_L = dplus_L - dminus_R)
+                # against the jump at the face: where they disagree the two reconstructions
+                # meeting there (a thin rim on a wall, reconstructed in c h, below a thicker cell
+                # whose face surface stands above the rim's) make a surface step the cell averages
+                # do not have. Its Riemann problem is spurious: its mass diffusion pumped mass back
+                # up the wall as fast as the rim's advection brought it down (a rim that moves
+                # forever without moving mass, EXT-3; the column on a one-cell cliff, EXT-2), and
+                # its pressure pushed the thin side with the thick side's load. Such a face passes
+                # advection only (donor cell), each side feeling its own pressure
+                cell_jump = (dplus[1] - dminus[2]) + (c[2] * h[2] - c[1] * h[1])
+                if (c[2] * hR - c[1] * hL) * cell_jump < real(0.0):
+                    face_kind = FACE_UPHILL
         f0, f1, f2, moment = face_flux(hL, vnp1, vtp1, c[1], jac[1], ann[1],
-                                       hR, vnm2, vtm2, c[2], jac[2], ann[2], both_static, p)
+                                       hR, vnm2, vtm2, c[2], jac[2], ann[2], face_kind, p)
         moment_left = moment
         moment_right = moment
         if wp.static(static_rule):
@@ -421,6 +469,14 @@ def _build(opt: SinglePhaseOptions):
                 if h[2] > p.dry_depth and h[1] <= p.dry_depth:
                     if k_rim * own_right * inv_delta > limit * h[2]:
                         moment_right = moment
+            if face_kind == FACE_UPHILL:
+                moment_left = (c[1] * hL) * (c[1] * hL)
+                moment_right = (c[2] * hR) * (c[2] * hR)
+            if face_kind == FACE_AGAINST_HELD:
+                if static_left == 0:
+                    moment_left = (c[1] * hL) * (c[1] * hL)
+                if static_right == 0:
+                    moment_right = (c[2] * hR) * (c[2] * hR)
         return f0, f1, f2, moment_left, hL, bL, hR, bR, moment_right
 
     @wp.func(module=module)
@@ -846,6 +902,15 @@ def _build(opt: SinglePhaseOptions):
             q_new = q_base[j, i] + stage_weight * (q_star - q_base[j, i])
         mx_new = base_weight * mx_base[j, i] + stage_weight * mx_star
         my_new = base_weight * my_base[j, i] + stage_weight * my_star
+        if wp.static(static_rule):
+            if held == 1 and static_in[j, i] == 1:
+                # friction stopped the cell in this stage and in the one before (its input is
+                # static): it is at rest, not at base_weight times its momentum of the step's
+                # start, which the SSP average would keep and halve every step (RK2) without ever
+                # reaching zero (1e-204 m/s after 700 steps in the pit of EXT-3), so the cell and
+                # its faces never counted as held again
+                mx_new = real(0.0)
+                my_new = real(0.0)
 
         if q_new < real(0.0):
             # the draining factor leaves only round-off here: its mass is summed, and a clip beyond

@@ -272,8 +272,11 @@ FINDINGS = {
              "Removing the drag alone is no fix (tried): the horizontal velocity carried into the J = 10 "
              "cell turns into 10x the 3-D speed (no normal impulse at the convex break), 430 m/s; and the "
              "mass diffusion's J_f^2 = 30 pumps mass back up from the runout (docs/EXTREMES.md)",
-    "EXT-3": "EXT-3 a granular deposit in a pit never comes to rest: its rim on the pit wall (bed "
-             "slope > delta) settles into a discrete steady state that moves without moving mass "
+    "EXT-3": "EXT-3 (fixed: a cell held in a stage whose input was static is at rest; a face between a "
+             "moving and a held wet cell, or whose reconstructed surface step opposes that of the cell "
+             "averages, passes donor-cell advection only: final max speed 0) a granular deposit in a pit "
+             "never came to rest: its rim on the pit wall (bed "
+             "slope > delta) settled into a discrete steady state that moves without moving mass "
              "(KT mass diffusion back up the wall, at the held pile's own wave speed, balances the "
              "advective flux; the rim's gravity excess goes into the held cell as diffusive momentum, "
              "which friction destroys; kinetic energy constant)",

@@ -140,8 +140,8 @@ def cliff(model: str):
         f"final max speed {final:.3g} m/s")
 
 
-@pytest.mark.parametrize("model", [pytest.param("granular", marks=finding("EXT-2")), "fluid",
-                                   pytest.param("mixture", marks=finding("EXT-2"))])  # EXT-7 fixed
+@pytest.mark.parametrize("model", ["granular", "fluid",  # granular: EXT-3's faces (EXT-7 fixed)
+                                   pytest.param("mixture", marks=finding("EXT-2"))])
 def test_cliff_is_sound(model, record_property):
     """Finite, depth >= 0, volume to 1e-12, and speeds below the energy bound 2 sqrt(g h0) +
     sqrt(2 g relief) = 35.9 m/s (relief 37.3 m)."""
@@ -207,7 +207,7 @@ def test_pit_is_sound(model, record_property):
     assert_sound(m)
 
 
-@pytest.mark.parametrize("model", [pytest.param("granular", marks=finding("EXT-3")), "fluid"])
+@pytest.mark.parametrize("model", MODELS)  # EXT-3 fixed
 def test_pit_collects_the_mass_and_it_comes_to_rest(model, record_property):
     """All of the mass ends in the pit (>= 99.9% within its rim) and comes to rest: granular
     (delta = 15 deg) stops, max speed <= 0.01 m/s after 40 s; the frictionless fluid's sloshing
