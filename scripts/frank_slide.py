@@ -1,7 +1,7 @@
 """Frank Slide (Turtle Mountain, Alberta, 1903): dry Coulomb runs for a range of basal friction angles.
 
     python scripts/frank_slide.py [--quick] [--angles 10 12 15 20 25] [-o OUTDIR] [--data DIR]
-        [--device cpu|cuda] [--precision float32|float64]
+        [--device cpu|cuda] [--precision float32|float64] [--accuracy fast|balanced|reference]
 
 Data: ``frankslide/Frankslide_topography.asc`` and ``Frankslide_pile.asc`` from the shared data
 folder (default ``../shared/data`` beside the repository, or ``--data``): 201 x 201 ESRI ASCII
@@ -53,12 +53,17 @@ def angle_dir(outdir: Path, angle: float) -> Path:
     return Path(outdir) / f"delta_{angle:02g}"
 
 
-def frank_scene(topography: Path, pile: Path, angle: float, end_time: float, precision: str):
+def frank_scene(topography: Path, pile: Path, angle: float, end_time: float, precision: str,
+                accuracy: str | None = None):
+    """The scene of one angle; ``accuracy``: a preset of warpflow/presets.py instead of CFL 0.2
+    (its precision then yields to ``precision``)."""
+    from warpflow.presets import preset_overrides
     from warpflow.quick_scene import scene_from_dem
 
+    numerics = list(NUMERICS) if accuracy is None else [*preset_overrides(accuracy), NUMERICS[1]]
     return scene_from_dem(topography, pile, "granular", [
-        f"physics.basal_friction_angle={angle}", f"run.end_time={end_time}", f"numerics.precision={precision}",
-        *NUMERICS, "output.snapshots=false", "run.progress=never",
+        *numerics, f"physics.basal_friction_angle={angle}", f"run.end_time={end_time}",
+        f"numerics.precision={precision}", "output.snapshots=false", "run.progress=never",
     ])
 
 
@@ -71,6 +76,8 @@ def main(argv=None) -> list[dict]:
     ap.add_argument("--data", default=str(DEFAULT_DATA), help="shared data folder holding frankslide/")
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--precision", choices=("float32", "float64"), default="float32")
+    ap.add_argument("--accuracy", choices=("fast", "balanced", "reference"), default=None,
+                    help="numerics preset (docs/ACCURACY.md) instead of CFL 0.2 with minmod")
     args = ap.parse_args(argv)
 
     from warpflow.dem.raster import RasterWarning, read_dem, read_release_raster
@@ -93,7 +100,7 @@ def main(argv=None) -> list[dict]:
     rows = []
     for angle in args.angles:
         out = angle_dir(Path(args.output), angle)
-        scene = frank_scene(topography, pile, angle, end_time, args.precision)
+        scene = frank_scene(topography, pile, angle, end_time, args.precision, args.accuracy)
         t0 = time.perf_counter()
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RasterWarning)
