@@ -22,7 +22,8 @@ Discretisation in one sentence per term (derivations in docs/NUMERICS.md):
   and ``K = 1`` the bracket vanishes identically on any terrain (the exact well-balanced state of
   the energy-consistent "potential" form, MODEL §9 finding 6 (iv)).  The paper's conservative
   pressure differs from it by ``+K g J A (h^2/2) grad c``, added as a source when
-  ``pressure_form == "conservative"`` (then exact at rest wherever c is constant, e.g. planes).
+  ``pressure_form == "conservative"`` (then exact at rest wherever c is constant, e.g. planes;
+  grad c MC-limited, so a jump of the metric is not handed to the flat cell beside it, EXT-2).
 * At a face the inner side cannot reach (``w`` below the face bed) the depth is zero and the
   gravity source uses the water level instead of the bed there, so shorelines stay at rest.
 * A cell at or below the dry depth is dry throughout: no velocity, no sources, no face depths
@@ -36,7 +37,9 @@ Discretisation in one sentence per term (derivations in docs/NUMERICS.md):
   (static-face rule, §9 finding 5); the edge of a held layer next to a dry cell feels the
   dry-bed pressure where that push alone exceeds the Coulomb limit (EXT-1, docs/EXTREMES.md); a
   face between a moving and a held wet cell, or one whose reconstructed surface step opposes that
-  of the cell averages, passes donor-cell advection only (EXT-3, docs/EXTREMES.md).
+  of the cell averages, passes donor-cell advection only (EXT-3, docs/EXTREMES.md); the latter
+  also in the fluid model across a jump of the metric (c ratio > 3) where a side reconstructed
+  its thickness (EXT-2).
 * Velocities are desingularised with a fixed depth, not a power of the grid spacing (§9 finding 1),
   except in a wet layer thinner than that depth, which keeps v = m / q, bounded by the
   Riemann-invariant max principle of the update (EXT-6, docs/EXTREMES.md).
@@ -53,7 +56,7 @@ from .limiters import make_limiter
 
 GHOST = 2
 FACE_COMPONENTS = 9
-# kinds of face under the static-face rule (granular; face_from_stencil, face_flux)
+# kinds of face under the static-face rule (granular; FACE_UPHILL also fluid; face_from_stencil, face_flux)
 FACE_HELD = wp.constant(1)  # two held (or dry) cells
 FACE_AGAINST_HELD = wp.constant(2)  # a moving wet cell against a held wet one
 FACE_UPHILL = wp.constant(3)  # a face whose surface step opposes that of the cell averages
@@ -98,6 +101,9 @@ def _build(opt: SinglePhaseOptions):
     manning = opt.fluid_friction == "manning" and not granular
     navier = opt.fluid_friction == "navier" and not granular
     static_rule = opt.static_face_rule and granular
+    # faces with a spurious surface step pass donor-cell advection only (FACE_UPHILL): granular
+    # under the static-face rule at every such face, fluid across a metric jump (EXT-2)
+    uphill_rule = static_rule or not granular
     G = GHOST
     # one Warp module (one compile, cached on disk) per specialisation
     module = "warpflow_single_phase_" + hashlib.sha1(repr(opt).encode()).hexdigest()[:12]
@@ -187,6 +193,27 @@ def _build(opt: SinglePhaseOptions):
         return p.earth_pressure
 
     @wp.func(module=module)
+    def metric_gradient(c_m: real, c_0: real, c_p: real) -> real:
+        """Cell difference of c for the conservative pressure's (h^2/2) grad c (times Delta): the
+        centred difference, bounded by twice the smaller one-sided one, zero where they disagree
+        in sign (the MC limiter: the centred value wherever their ratio lies in [1/3, 3], as on a
+        resolved smooth bed; the order study's Gaussian bump is clipped at its crest and far
+        tails, which moves its differences by about 1 %). At a jump of the metric (a one-cell
+        cliff, EXT-2) the centred difference hands the cliff's change of c to the flat cell
+        beside it: a deposit at the foot of a 20 m drop was pushed away from it by
+        K g c (h^2/2) 0.45 / Delta, 5 m/s^2, more than friction holds, and never stopped. There
+        the flat side's difference is 0."""
+        a = c_0 - c_m
+        b = c_p - c_0
+        if a * b <= real(0.0):
+            return real(0.0)
+        centred = real(0.5) * (c_p - c_m)
+        bound = real(2.0) * wp.min(wp.abs(a), wp.abs(b))
+        if wp.abs(centred) > bound:
+            return wp.sign(centred) * bound
+        return centred
+
+    @wp.func(module=module)
     def curvature_kappa(vx: real, vy: real, zxx: real, zxy: real, zyy: real, c: real) -> real:
         """kappa(v) = -c (z_XX v_X^2 + 2 z_XY v_X v_Y + z_YY v_Y^2) (MODEL §3.3, A5)."""
         # grouped so that x <-> y and x -> -x give bitwise the same value
@@ -205,8 +232,9 @@ def _build(opt: SinglePhaseOptions):
         Reconstructs w = zc + c h relative to the centre cell's bed zc_0 (the bed offsets d are
         face bed minus cell bed, so zc_p - zc_0 = dplus_0 - dminus_p), and the velocity
         components.  Returns (h_minus, h_plus, bed_minus, bed_plus, vn_minus, vn_plus,
-        vt_minus, vt_plus): depths with the centre cell's c, and the bed offsets the gravity
-        source uses (the water level where the face is out of reach).
+        vt_minus, vt_plus, thin): depths with the centre cell's c, the bed offsets the gravity
+        source uses (the water level where the face is out of reach), and 1 where the layer's
+        thickness c h was reconstructed instead of w (a layer thinner than the bed's rise).
         """
         w0 = c_0 * h_0
         wm = (dminus_0 - dplus_m) + c_m * h_m
@@ -228,7 +256,9 @@ def _build(opt: SinglePhaseOptions):
         # both face depths in [0, 2h] by themselves (the limiters' bound), so no correction
         relief = wp.abs(dplus_0 - dminus_0)
         thin = (not flat) and w0 < relief
+        thin_flag = int(0)
         if thin:
+            thin_flag = 1
             thick = limited(w0 - c_m * h_m, c_p * h_p - w0)
             w_minus = dminus_0 + (w0 - real(0.5) * thick)
             w_plus = dplus_0 + (w0 + real(0.5) * thick)
@@ -271,7 +301,7 @@ def _build(opt: SinglePhaseOptions):
         if h_plus == real(0.0):
             vn_plus = real(0.0)
             vt_plus = real(0.0)
-        return h_minus, h_plus, bed_minus, bed_plus, vn_minus, vn_plus, vt_minus, vt_plus
+        return h_minus, h_plus, bed_minus, bed_plus, vn_minus, vn_plus, vt_minus, vt_plus, thin_flag
 
     @wp.func(module=module)
     def dry_neighbour_clip(h_face: real, bed_face: real, c_own: real, d_own: real, d_other: real,
@@ -305,9 +335,9 @@ def _build(opt: SinglePhaseOptions):
         KT: H = (F_L + F_R)/2 - a/2 (U_R - U_L); central-upwind (Kurganov-Noelle-Petrova 2001):
         H = (a+ F_L - a- F_R)/(a+ - a-) + a+ a-/(a+ - a-) (U_R - U_L).  The mass jump is taken
         in w (times J_f^2 = J_f / c_f) so that a lake at rest has no numerical diffusion.
-        ``face_kind`` (granular, static-face rule; set by face_from_stencil): 0 the plain flux,
-        FACE_HELD no diffusion, FACE_AGAINST_HELD and FACE_UPHILL the donor-cell (upwind)
-        advective flux without diffusion.
+        ``face_kind`` (set by face_from_stencil; granular static-face rule, FACE_UPHILL also
+        fluid): 0 the plain flux, FACE_HELD no diffusion, FACE_AGAINST_HELD and FACE_UPHILL the
+        donor-cell (upwind) advective flux without diffusion.
         """
         qL = jL * hL
         qR = jR * hR
@@ -323,7 +353,7 @@ def _build(opt: SinglePhaseOptions):
         fR1 = fR0 * vnR
         fL2 = fL0 * vtL
         fR2 = fR0 * vtR
-        if wp.static(static_rule):
+        if wp.static(uphill_rule):
             if face_kind == FACE_AGAINST_HELD or face_kind == FACE_UPHILL:
                 # advection only, from the side(s) whose flow enters the face (donor cell): no
                 # diffusion at either side's wave speed. Against a held cell that diffusion moved
@@ -398,10 +428,10 @@ def _build(opt: SinglePhaseOptions):
         effective bed, pressure moment S for the right cell); the depths and beds are the ones
         each cell's own pressure-gravity term uses.
         """
-        hm1, hp1, bm1, bp1, vnm1, vnp1, vtm1, vtp1 = reconstruct(
+        hm1, hp1, bm1, bp1, vnm1, vnp1, vtm1, vtp1, thin_left = reconstruct(
             h[0], h[1], h[2], c[0], c[1], c[2], dplus[0], dminus[1], dplus[1], dminus[2],
             vn[0], vn[1], vn[2], vt[0], vt[1], vt[2], p)
-        hm2, hp2, bm2, bp2, vnm2, vnp2, vtm2, vtp2 = reconstruct(
+        hm2, hp2, bm2, bp2, vnm2, vnp2, vtm2, vtp2, thin_right = reconstruct(
             h[1], h[2], h[3], c[1], c[2], c[3], dplus[1], dminus[2], dplus[2], dminus[3],
             vn[1], vn[2], vn[3], vt[1], vt[2], vt[3], p)
         # hydrostatic clipping against a dry neighbour (Audusse et al. 2004 in KP form): water may
@@ -417,27 +447,45 @@ def _build(opt: SinglePhaseOptions):
             vtm2 = real(0.0)
         both_static = static_left * static_right
         face_kind = int(0)
-        if wp.static(static_rule):
-            if both_static == 1:
-                face_kind = FACE_HELD
-            elif static_left != static_right and h[1] > p.dry_depth and h[2] > p.dry_depth:
-                # a moving cell against a friction-held one (EXT-3): the held cell is a body at
-                # rest, not a wave-carrying state, until its own yield test in `update` lets it
-                # go. It sends nothing and receives what the moving side advects into it; the
-                # moving side meets it as a wall (its own pressure), the held side feels the mean
-                face_kind = FACE_AGAINST_HELD
+        if wp.static(uphill_rule):
+            # the jump of w = z + c h between the cell centres (zc_R - zc_L = dplus_L - dminus_R)
+            # against the jump at the face: where they disagree the two reconstructions meeting
+            # there (a thin rim on a wall, reconstructed in c h, below a thicker cell whose face
+            # surface stands above the rim's) make a surface step the cell averages do not have.
+            # Its Riemann problem is spurious: its mass diffusion pumped mass back up the wall as
+            # fast as the rim's advection brought it down (a rim that moves forever without
+            # moving mass, EXT-3; the column on a one-cell cliff, EXT-2), and its pressure pushed
+            # the thin side with the thick side's load. Such a face (FACE_UPHILL) passes advection
+            # only (donor cell), each side feeling its own pressure
+            cell_jump = (dplus[1] - dminus[2]) + (c[2] * h[2] - c[1] * h[1])
+            spurious = (c[2] * hR - c[1] * hL) * cell_jump < real(0.0)
+            if wp.static(static_rule):
+                if both_static == 1:
+                    face_kind = FACE_HELD
+                elif spurious:
+                    # also where one side is held: the mean there pushed a held heap at the foot
+                    # of a cliff towards the film on the cliff cell, whose surface stands above
+                    # the heap's (uphill), and the heap fed the film it drained (EXT-2)
+                    face_kind = FACE_UPHILL
+                elif static_left != static_right and h[1] > p.dry_depth and h[2] > p.dry_depth:
+                    # a moving cell against a friction-held one (EXT-3): the held cell is a body
+                    # at rest, not a wave-carrying state, until its own yield test in `update`
+                    # lets it go. It sends nothing and receives what the moving side advects into
+                    # it; the moving side meets it as a wall (its own pressure), the held side
+                    # feels the mean
+                    face_kind = FACE_AGAINST_HELD
             else:
-                # the jump of w = z + c h between the cell centres (zc_R - zc_L = dplus_L - dminus_R)
-                # against the jump at the face: where they disagree the two reconstructions
-                # meeting there (a thin rim on a wall, reconstructed in c h, below a thicker cell
-                # whose face surface stands above the rim's) make a surface step the cell averages
-                # do not have. Its Riemann problem is spurious: its mass diffusion pumped mass back
-                # up the wall as fast as the rim's advection brought it down (a rim that moves
-                # forever without moving mass, EXT-3; the column on a one-cell cliff, EXT-2), and
-                # its pressure pushed the thin side with the thick side's load. Such a face passes
-                # advection only (donor cell), each side feeling its own pressure
-                cell_jump = (dplus[1] - dminus[2]) + (c[2] * h[2] - c[1] * h[1])
-                if (c[2] * hR - c[1] * hL) * cell_jump < real(0.0):
+                # fluid: only across a jump of the metric (one side's c more than 3 times the
+                # other's: a grid-scale cliff, 0 against 71 deg or 30 against 73 deg) where a side
+                # reconstructed its thickness (a layer thinner than its bed's rise), the origin of
+                # such a step. At the foot of a one-cell cliff the KT diffusion of the face between
+                # the cliff's film and the pool below pumped the pool back up the cliff and the mean
+                # pressure pushed the film with the pool's load: a 4-12 m vertical column stood on
+                # the 84 deg face (EXT-2). Smooth beds (planes, the pit, the order study) never
+                # meet the test; without the metric jump it fired at the smooth crests of flows on
+                # steep planes, where the thickness is reconstructed everywhere
+                jump_c = wp.abs(c[2] - c[1]) > real(0.5) * (c[2] + c[1])
+                if spurious and jump_c and thin_left + thin_right > 0:
                     face_kind = FACE_UPHILL
         f0, f1, f2, moment = face_flux(hL, vnp1, vtp1, c[1], jac[1], ann[1],
                                        hR, vnm2, vtm2, c[2], jac[2], ann[2], face_kind, p)
@@ -469,14 +517,15 @@ def _build(opt: SinglePhaseOptions):
                 if h[2] > p.dry_depth and h[1] <= p.dry_depth:
                     if k_rim * own_right * inv_delta > limit * h[2]:
                         moment_right = moment
-            if face_kind == FACE_UPHILL:
-                moment_left = (c[1] * hL) * (c[1] * hL)
-                moment_right = (c[2] * hR) * (c[2] * hR)
             if face_kind == FACE_AGAINST_HELD:
                 if static_left == 0:
                     moment_left = (c[1] * hL) * (c[1] * hL)
                 if static_right == 0:
                     moment_right = (c[2] * hR) * (c[2] * hR)
+        if wp.static(uphill_rule):
+            if face_kind == FACE_UPHILL:
+                moment_left = (c[1] * hL) * (c[1] * hL)
+                moment_right = (c[2] * hR) * (c[2] * hR)
         return f0, f1, f2, moment_left, hL, bL, hR, bR, moment_right
 
     @wp.func(module=module)
@@ -848,8 +897,8 @@ def _build(opt: SinglePhaseOptions):
         if wet:
             if wp.static(conservative_pressure):
                 # paper's pressure: + K g J A (h^2/2) grad c beyond the potential form
-                dcx = real(0.5) * (cc[j, i + 1] - cc[j, i - 1]) * p.inv_dx
-                dcy = real(0.5) * (cc[j + 1, i] - cc[j - 1, i]) * p.inv_dy
+                dcx = metric_gradient(cc[j, i - 1], c0, cc[j, i + 1]) * p.inv_dx
+                dcy = metric_gradient(cc[j - 1, i], c0, cc[j + 1, i]) * p.inv_dy
                 coef = k_cell * p.gravity * real(0.5) * h0 * h0
                 rhs_mx += coef * (ja11 * dcx + ja12 * dcy)
                 rhs_my += coef * (ja12 * dcx + ja22 * dcy)

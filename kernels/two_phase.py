@@ -42,6 +42,10 @@ The discretisation mirrors kernels/single_phase.py (read its docstring first):
   round-off); the hypoplastic source s is evaluated in 3-D Cartesian form (§9 finding 2).
 * Static-face rule (§9 finding 5): a face between two cells whose momenta are zero and whose
   solid is held by Coulomb friction (or which are dry) gets no numerical diffusion.
+* A face whose reconstructed surface step opposes that of the cell averages, across a jump of
+  the metric (c ratio > 3) where a side reconstructed its thickness, passes each phase's
+  donor-cell advection only, each side feeling its own pressure (single_phase's FACE_UPHILL;
+  EXT-2, docs/EXTREMES.md). The conservative pressure's grad c is MC-limited (EXT-2).
 * Velocities, e and Z are desingularised with a fixed depth (§9 finding 1).
 """
 
@@ -99,15 +103,17 @@ def face_components(options: TwoPhaseOptions) -> tuple[str, ...]:
     """Names of the quantities stored per face, in order (x faces: normal = X, tangential = Y).
 
     mass_s/f, momentum fluxes (solid normal, tangential, fluid normal, tangential), the
-    pressure moment S, the two sides' inner depths and effective beds (as single_phase.py),
-    the face solid fraction, the viscous flux (normal, tangential momentum component); with
+    pressure moment S the left cell feels, the two sides' inner depths and effective beds (as
+    single_phase.py), the face solid fraction, the viscous flux (normal, tangential momentum
+    component), the moment S the right cell feels (differs only at a face with a spurious
+    surface step, EXT-2); with
     pore pressure: the e flux, the face values of nu_s h e and nu_f h e, and of h nu_s; with
     hypoplasticity: the four Z fluxes, the N_Z tension flux (normal, tangential component),
     the spherical tension, the face solid velocity (normal, tangential) and the relative flux
     J h nu_f (v_s - v_f) . n.
     """
     names = ["mass_s", "mass_f", "mom_sn", "mom_st", "mom_fn", "mom_ft", "moment",
-             "h_left", "bed_left", "h_right", "bed_right", "nu_face", "visc_n", "visc_t"]
+             "h_left", "bed_left", "h_right", "bed_right", "nu_face", "visc_n", "visc_t", "moment_right"]
     if options.pore_pressure:
         names += ["flux_e", "e_solid", "e_fluid", "hnu_face"]
     if options.hypoplasticity:
@@ -163,6 +169,7 @@ def _build(opt: TwoPhaseOptions):
     K_MS, K_MF, K_SN, K_ST, K_FN, K_FT = (K[n] for n in ("mass_s", "mass_f", "mom_sn", "mom_st", "mom_fn", "mom_ft"))
     K_S, K_HL, K_BL, K_HR, K_BR, K_NU = (K[n] for n in ("moment", "h_left", "bed_left", "h_right", "bed_right", "nu_face"))
     K_VN, K_VT = K["visc_n"], K["visc_t"]
+    K_SR = K["moment_right"]
     K_E = K.get("flux_e", 0)
     K_ES = K.get("e_solid", 0)
     K_EF = K.get("e_fluid", 0)
@@ -181,7 +188,7 @@ def _build(opt: TwoPhaseOptions):
     # a cell's primitives in a face frame (n, t): for y faces the x/y components are swapped
     C_H, C_NU, C_VSN, C_VST, C_VFN, C_VFT, C_E, C_ZNN, C_ZTT, C_ZNT, C_Z33, C_ZN, C_ZT, C_C, C_J = range(15)
     # one side of a face after reconstruction
-    S_H, S_BED, S_NU, S_VSN, S_VST, S_VFN, S_VFT, S_E, S_ZNN, S_ZTT, S_ZNT, S_Z33 = range(12)
+    S_H, S_BED, S_NU, S_VSN, S_VST, S_VFN, S_VFT, S_E, S_ZNN, S_ZTT, S_ZNT, S_Z33, S_THIN = range(13)
 
     vec3 = wp.types.vector(length=3, dtype=real)
     vec4 = wp.types.vector(length=4, dtype=real)
@@ -195,7 +202,7 @@ def _build(opt: TwoPhaseOptions):
     P_H = stored.index(C_H)
     NPRIM = NSTORED + 1
     STORED = wp.constant(wp.types.vector(length=NSTORED, dtype=wp.int32)(*stored))
-    vecS = wp.types.vector(length=12, dtype=real)
+    vecS = wp.types.vector(length=13, dtype=real)
     vecF = wp.types.vector(length=NFACE, dtype=real)
     mat33 = wp.types.matrix(shape=(3, 3), dtype=real)
 
@@ -258,6 +265,21 @@ def _build(opt: TwoPhaseOptions):
         Used for the phase velocities (q = h nu_a) and the tracers e (q = h nu_f), Z (q = h nu_s)."""
         q4 = q * q * q * q
         return real(1.4142135623730951) * q * qu / wp.sqrt(q4 + wp.max(q4, p.desing_depth4))
+
+    @wp.func(module=module)
+    def metric_gradient(c_m: real, c_0: real, c_p: real) -> real:
+        """Cell difference of c for the conservative pressure's (h^2/2) grad c (times Delta):
+        the MC-limited centred difference (single_phase.metric_gradient: a jump of the metric
+        is not handed to the flat cell beside it, EXT-2)."""
+        a = c_0 - c_m
+        b = c_p - c_0
+        if a * b <= real(0.0):
+            return real(0.0)
+        centred = real(0.5) * (c_p - c_m)
+        bound = real(2.0) * wp.min(wp.abs(a), wp.abs(b))
+        if wp.abs(centred) > bound:
+            return wp.sign(centred) * bound
+        return centred
 
     @wp.func(module=module)
     def curvature_kappa(vx: real, vy: real, zxx: real, zxy: real, zyy: real, c: real) -> real:
@@ -674,6 +696,7 @@ def _build(opt: TwoPhaseOptions):
             thick = limited(w0 - cm[C_C] * cm[C_H], cp[C_C] * cp[C_H] - w0)
             w_minus = dminus_0 + (w0 - real(0.5) * thick)
             w_plus = dplus_0 + (w0 + real(0.5) * thick)
+            out[S_THIN] = real(1.0)
         elif not flat:
             if w_minus < dminus_0:
                 w_minus = dminus_0
@@ -830,13 +853,48 @@ def _build(opt: TwoPhaseOptions):
                 if both_static == 1:
                     a = real(0.0)
             d = -real(0.5) * a
-        out[K_MS] = wl * fsl + wr * fsr + d * jf2 * (wsr - wsl)
-        out[K_MF] = wl * ffl + wr * ffr + d * jf2 * (wfr - wfl)
-        out[K_SN] = wl * fsl * sl[S_VSN] + wr * fsr * sr[S_VSN] + d * (qsr * sr[S_VSN] - qsl * sl[S_VSN])
-        out[K_ST] = wl * fsl * sl[S_VST] + wr * fsr * sr[S_VST] + d * (qsr * sr[S_VST] - qsl * sl[S_VST])
-        out[K_FN] = wl * ffl * sl[S_VFN] + wr * ffr * sr[S_VFN] + d * (qfr * sr[S_VFN] - qfl * sl[S_VFN])
-        out[K_FT] = wl * ffl * sl[S_VFT] + wr * ffr * sr[S_VFT] + d * (qfr * sr[S_VFT] - qfl * sl[S_VFT])
+        # a face whose reconstructed surface step opposes the step of w = z + c h between the cell
+        # averages, across a jump of the metric (one side's c more than 3 times the other's: a
+        # grid-scale cliff) where a side reconstructed its thickness (a layer thinner than its
+        # bed's rise): the step exists only in the reconstruction, so its Riemann problem is spurious
+        # (single_phase.face_from_stencil, FACE_UPHILL). At the foot of a one-cell cliff its mass
+        # diffusion pumped the pool below back up the cliff and its mean pressure pushed the film
+        # on the cliff cell with the pool's load: a 13 m vertical column stood on the 84 deg face
+        # (EXT-2). Such a face passes each phase's donor-cell advection only, each side feeling its
+        # own pressure (moment for the left cell, moment_right for the right one)
+        uphill = int(0)
+        ws_l = wl
+        ws_r = wr
+        wf_l = wl
+        wf_r = wr
+        cell_jump = (dp[1] - dm[2]) + (c2[C_C] * c2[C_H] - c1[C_C] * c1[C_H])
+        cliff = wp.abs(cr - cl) > real(0.5) * (cr + cl)
+        if (cr * hr - cl * hl) * cell_jump < real(0.0) and cliff and sl[S_THIN] + sr[S_THIN] > real(0.0):
+            uphill = 1
+            d = real(0.0)
+            ws_l = real(0.0)
+            ws_r = real(0.0)
+            wf_l = real(0.0)
+            wf_r = real(0.0)
+            if fsl > real(0.0):
+                ws_l = real(1.0)
+            if fsr < real(0.0):
+                ws_r = real(1.0)
+            if ffl > real(0.0):
+                wf_l = real(1.0)
+            if ffr < real(0.0):
+                wf_r = real(1.0)
+        out[K_MS] = ws_l * fsl + ws_r * fsr + d * jf2 * (wsr - wsl)
+        out[K_MF] = wf_l * ffl + wf_r * ffr + d * jf2 * (wfr - wfl)
+        out[K_SN] = ws_l * fsl * sl[S_VSN] + ws_r * fsr * sr[S_VSN] + d * (qsr * sr[S_VSN] - qsl * sl[S_VSN])
+        out[K_ST] = ws_l * fsl * sl[S_VST] + ws_r * fsr * sr[S_VST] + d * (qsr * sr[S_VST] - qsl * sl[S_VST])
+        out[K_FN] = wf_l * ffl * sl[S_VFN] + wf_r * ffr * sr[S_VFN] + d * (qfr * sr[S_VFN] - qfl * sl[S_VFN])
+        out[K_FT] = wf_l * ffl * sl[S_VFT] + wf_r * ffr * sr[S_VFT] + d * (qfr * sr[S_VFT] - qfl * sl[S_VFT])
         out[K_S] = wl * xl + wr * xr
+        out[K_SR] = out[K_S]
+        if uphill == 1:
+            out[K_S] = xl
+            out[K_SR] = xr
         out[K_HL] = hl
         out[K_BL] = bl
         out[K_HR] = hr
@@ -851,15 +909,15 @@ def _build(opt: TwoPhaseOptions):
         if wp.static(pore):
             el = sl[S_E]
             er = sr[S_E]
-            out[K_E] = wl * ffl * el + wr * ffr * er + d * jf2 * (wfr * er - wfl * el)
+            out[K_E] = wf_l * ffl * el + wf_r * ffr * er + d * jf2 * (wfr * er - wfl * el)
             out[K_ES] = real(0.5) * (hl * nul * el + hr * nur * er)
             out[K_EF] = real(0.5) * (hl * (real(1.0) - nul) * el + hr * (real(1.0) - nur) * er)
             out[K_HNU] = real(0.5) * (hl * nul + hr * nur)
         if wp.static(hypo):
-            out[K_Z11] = wl * fsl * sl[S_ZNN] + wr * fsr * sr[S_ZNN] + d * jf2 * (wsr * sr[S_ZNN] - wsl * sl[S_ZNN])
-            out[K_Z22] = wl * fsl * sl[S_ZTT] + wr * fsr * sr[S_ZTT] + d * jf2 * (wsr * sr[S_ZTT] - wsl * sl[S_ZTT])
-            out[K_Z12] = wl * fsl * sl[S_ZNT] + wr * fsr * sr[S_ZNT] + d * jf2 * (wsr * sr[S_ZNT] - wsl * sl[S_ZNT])
-            out[K_Z33] = wl * fsl * sl[S_Z33] + wr * fsr * sr[S_Z33] + d * jf2 * (wsr * sr[S_Z33] - wsl * sl[S_Z33])
+            out[K_Z11] = ws_l * fsl * sl[S_ZNN] + ws_r * fsr * sr[S_ZNN] + d * jf2 * (wsr * sr[S_ZNN] - wsl * sl[S_ZNN])
+            out[K_Z22] = ws_l * fsl * sl[S_ZTT] + ws_r * fsr * sr[S_ZTT] + d * jf2 * (wsr * sr[S_ZTT] - wsl * sl[S_ZTT])
+            out[K_Z12] = ws_l * fsl * sl[S_ZNT] + ws_r * fsr * sr[S_ZNT] + d * jf2 * (wsr * sr[S_ZNT] - wsl * sl[S_ZNT])
+            out[K_Z33] = ws_l * fsl * sl[S_Z33] + ws_r * fsr * sr[S_Z33] + d * jf2 * (wsr * sr[S_Z33] - wsl * sl[S_Z33])
             trl = tangential_trace(sl[S_ZNN], sl[S_ZTT], sl[S_ZNT], c1[C_ZN], c1[C_ZT])
             trr = tangential_trace(sr[S_ZNN], sr[S_ZTT], sr[S_ZNT], c2[C_ZN], c2[C_ZT])
             fl = tension_factor(hl, nul, cl, sl[S_E], trl, p)
@@ -1189,9 +1247,9 @@ def _build(opt: TwoPhaseOptions):
         # [(S_+ - S_-)/(2 c) + hbar (b_+ - b_-)] / Delta, the cell being the left side of its
         # plus face and the right side of its minus face
         half_inv_c = real(0.5) / c0
-        pg_x = (fx[K_S, jj, ii + 1] - fx[K_S, jj, ii]) * half_inv_c
+        pg_x = (fx[K_S, jj, ii + 1] - fx[K_SR, jj, ii]) * half_inv_c
         pg_x += real(0.5) * (fx[K_HL, jj, ii + 1] + fx[K_HR, jj, ii]) * (fx[K_BL, jj, ii + 1] - fx[K_BR, jj, ii])
-        pg_y = (fy[K_S, jj + 1, ii] - fy[K_S, jj, ii]) * half_inv_c
+        pg_y = (fy[K_S, jj + 1, ii] - fy[K_SR, jj, ii]) * half_inv_c
         pg_y += real(0.5) * (fy[K_HL, jj + 1, ii] + fy[K_HR, jj, ii]) * (fy[K_BL, jj + 1, ii] - fy[K_BR, jj, ii])
         pg_x = pg_x * p.inv_dx
         pg_y = pg_y * p.inv_dy
@@ -1229,8 +1287,9 @@ def _build(opt: TwoPhaseOptions):
         if wet:
             if wp.static(conservative_pressure):
                 # paper's pressure: + J A (h^2/2) grad c beyond the potential form (single_phase.py)
-                dcx = real(0.5) * (normal_c(zx[j, i + 1], zy[j, i + 1]) - normal_c(zx[j, i - 1], zy[j, i - 1])) * p.inv_dx
-                dcy = real(0.5) * (normal_c(zx[j + 1, i], zy[j + 1, i]) - normal_c(zx[j - 1, i], zy[j - 1, i])) * p.inv_dy
+                # grad c MC-limited (single_phase.metric_gradient, EXT-2)
+                dcx = metric_gradient(normal_c(zx[j, i - 1], zy[j, i - 1]), c0, normal_c(zx[j, i + 1], zy[j, i + 1])) * p.inv_dx
+                dcy = metric_gradient(normal_c(zx[j - 1, i], zy[j - 1, i]), c0, normal_c(zx[j + 1, i], zy[j + 1, i])) * p.inv_dy
                 coef = real(0.5) * h0 * h0
                 gcx = coef * (ja11 * dcx + ja12 * dcy)
                 gcy = coef * (ja12 * dcx + ja22 * dcy)

@@ -264,7 +264,12 @@ FINDINGS = {
              "exceeds its Coulomb limit, K (c h)^2 / Delta > 4 tan(delta) h) a flat-topped granular block "
              "never collapsed: the static-face rule treated its dry neighbours as held cells, so its edge "
              "cell felt only its own pressure on both faces",
-    "EXT-2": "EXT-2 at a one-cell cliff (J jumps from 1.15 to 10 and back to 1) the KT diffusion acts "
+    "EXT-2": "EXT-2 (fixed: grad c of the conservative pressure is MC-limited, so the flat cell at the "
+             "foot of a cliff is not pushed away from it; a face with a spurious surface step passes "
+             "donor-cell advection only, each side its own pressure, also against a held granular cell, "
+             "and in the fluid and two-phase kernels across a metric jump of more than 3x where a side "
+             "reconstructed its thickness: 0.990 / 1.000 / 1.000 below the cliff, 33.5 / 29.7 / 32.8 m/s) "
+             "at a one-cell cliff (J jumps from 1.15 to 10 and back to 1) the KT diffusion acts "
              "on mass in units J_f^2 c h but on momentum in units J h v, so in the cliff cell it removes "
              "momentum about 3x faster than mass: a numerical drag that holds the water on the 84 deg "
              "face near 3.5 m/s, where it piles up into a 10-15 m vertical column; the same momentum "

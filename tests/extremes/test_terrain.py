@@ -21,7 +21,7 @@ from warpflow import dem
 
 from conftest import make_solver, strip
 
-from .runs import (G, Probe, assert_sound, centroid, density_weights, energy_speed_bound, finding,
+from .runs import (G, Probe, assert_sound, centroid, density_weights, energy_speed_bound,
                    kinetic_energy, max_speed, phase_masses, publish, slope_speed_bound, two_phase_solver)
 
 THIN = dict(dry_depth=1e-5, desingularisation_depth=1e-4, cfl=0.2)
@@ -140,8 +140,7 @@ def cliff(model: str):
         f"final max speed {final:.3g} m/s")
 
 
-@pytest.mark.parametrize("model", ["granular", "fluid",  # granular: EXT-3's faces (EXT-7 fixed)
-                                   pytest.param("mixture", marks=finding("EXT-2"))])
+@pytest.mark.parametrize("model", ["granular", "fluid", "mixture"])  # EXT-2, EXT-3, EXT-7 fixed
 def test_cliff_is_sound(model, record_property):
     """Finite, depth >= 0, volume to 1e-12, and speeds below the energy bound 2 sqrt(g h0) +
     sqrt(2 g relief) = 35.9 m/s (relief 37.3 m)."""
@@ -150,9 +149,7 @@ def test_cliff_is_sound(model, record_property):
     assert_sound(m)
 
 
-@pytest.mark.parametrize("model", [pytest.param("granular", marks=finding("EXT-2")),
-                                   pytest.param("fluid", marks=finding("EXT-2")),
-                                   pytest.param("mixture", marks=finding("EXT-2"))])
+@pytest.mark.parametrize("model", ["granular", "fluid", "mixture"])  # EXT-2 fixed
 def test_cliff_mass_ends_below_the_cliff(model, record_property):
     """Nothing can stay on an 84 degree face (neither water nor grains with delta = 20 deg) and
     nothing climbs back 20 m: after 30 s at least 90% of the volume lies on the runout (cells whose
