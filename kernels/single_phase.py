@@ -462,7 +462,11 @@ def _build(opt: SinglePhaseOptions):
             if wp.static(static_rule):
                 if both_static == 1:
                     face_kind = FACE_HELD
-                elif spurious:
+                elif spurious and thin_left + thin_right > 0:
+                    # only where a side reconstructed its thickness (the thin rim of the comment
+                    # above): a compressive limiter (MC, generalized minmod) reverses the face step
+                    # of smooth profiles by itself, and donor-cell faces there cost the Mangeney
+                    # dam break 29x its L1 error with MC (docs/ACCURACY.md, fourth session)
                     # also where one side is held: the mean there pushed a held heap at the foot
                     # of a cliff towards the film on the cliff cell, whose surface stands above
                     # the heap's (uphill), and the heap fed the film it drained (EXT-2)
@@ -774,6 +778,15 @@ def _build(opt: SinglePhaseOptions):
         theta[j + G, i + G] = factor
 
     @wp.func(module=module)
+    def obstructed(h_inner: real, bed_inner: real, d_own: real, d_other: real, h_other: real, p: Params) -> bool:
+        """A face out of the cell's reach because of what lies beyond it (BUG-10): zero inner
+        depth, and either the dry neighbour's surface stood above the cell's water at the face
+        (the clip raised the effective bed above the face bed) or the dry neighbour's bed stands
+        above the face bed. A face that the cell's own reconstruction left dry (the tip of a
+        front) is not obstructed."""
+        return h_inner == real(0.0) and (bed_inner > d_own or (h_other <= p.dry_depth and d_other < real(0.0)))
+
+    @wp.func(module=module)
     def drain_share(mass_flux: real, theta_minus_side: real, theta_plus_side: real) -> real:
         """Draining factor of a face: that of the cell its mass flux leaves.  With no mass
         crossing (walls: exactly zero) neither cell pays; the smaller factor is taken, which
@@ -791,6 +804,8 @@ def _build(opt: SinglePhaseOptions):
         fx: wp.array3d(dtype=real), fy: wp.array3d(dtype=real), theta: wp.array2d(dtype=real),
         zx: wp.array2d(dtype=real), zy: wp.array2d(dtype=real),
         zxx: wp.array2d(dtype=real), zxy: wp.array2d(dtype=real), zyy: wp.array2d(dtype=real),
+        d_west: wp.array2d(dtype=real), d_east: wp.array2d(dtype=real),
+        d_south: wp.array2d(dtype=real), d_north: wp.array2d(dtype=real),
         cc: wp.array2d(dtype=real), jc: wp.array2d(dtype=real),
         vx: wp.array2d(dtype=real), vy: wp.array2d(dtype=real), rs: wp.array2d(dtype=real),
         dt_arr: wp.array(dtype=wp.float64), base_weight: real, stage_weight: real, params: ParamsArg,
@@ -1019,9 +1034,16 @@ def _build(opt: SinglePhaseOptions):
             # surface stands above the cell's face level) passes no mass and, at zero face depth,
             # no pressure: a velocity towards it would be kept, and driven, while the cell stays
             # put; the impact is inelastic (BUG-10, found in the two-phase kernel on Colima)
-            if (mx_new > real(0.0) and east == real(0.0)) or (mx_new < real(0.0) and west == real(0.0)):
+            # (obstructed: not a face that the cell's own reconstruction left dry, as at the tip of
+            # a front under a compressive limiter, where the rule stopped the Mangeney front:
+            # L1 29x the paper's with MC; docs/ACCURACY.md, fourth session)
+            blocked_e = obstructed(east, fx[5, jj, ii + 1], d_east[j, i], d_west[j, i + 1], q_in[j, i + 1] / jc[j, i + 1], p)
+            blocked_w = obstructed(west, fx[7, jj, ii], d_west[j, i], d_east[j, i - 1], q_in[j, i - 1] / jc[j, i - 1], p)
+            blocked_n = obstructed(north, fy[5, jj + 1, ii], d_north[j, i], d_south[j + 1, i], q_in[j + 1, i] / jc[j + 1, i], p)
+            blocked_s = obstructed(south, fy[7, jj, ii], d_south[j, i], d_north[j - 1, i], q_in[j - 1, i] / jc[j - 1, i], p)
+            if (mx_new > real(0.0) and blocked_e) or (mx_new < real(0.0) and blocked_w):
                 mx_new = real(0.0)
-            if (my_new > real(0.0) and north == real(0.0)) or (my_new < real(0.0) and south == real(0.0)):
+            if (my_new > real(0.0) and blocked_n) or (my_new < real(0.0) and blocked_s):
                 my_new = real(0.0)
         if q_new < p.dry_depth * jac0:
             mx_new = real(0.0)

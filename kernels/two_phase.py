@@ -1158,11 +1158,19 @@ def _build(opt: TwoPhaseOptions):
         return wp.max(vs, vf) + real(2.0) * wave_speed(cell[C_H], cell[C_C], real(1.0), cell[C_E], p)
 
     @wp.func(module=module)
-    def blocked_component(m: real, h_plus_face: real, h_minus_face: real) -> real:
-        """A momentum component towards a face of zero inner depth is removed (update)."""
-        if (m > real(0.0) and h_plus_face == real(0.0)) or (m < real(0.0) and h_minus_face == real(0.0)):
+    def blocked_component(m: real, blocked_plus: bool, blocked_minus: bool) -> real:
+        """A momentum component towards an obstructed face is removed (update)."""
+        if (m > real(0.0) and blocked_plus) or (m < real(0.0) and blocked_minus):
             return real(0.0)
         return m
+
+    @wp.func(module=module)
+    def obstructed(h_inner: real, bed_inner: real, d_own: real, d_other: real, h_other: real, p: Params) -> bool:
+        """A face out of the cell's reach because of what lies beyond it (single_phase.obstructed,
+        BUG-10): zero inner depth, and the dry neighbour's surface stood above the cell's water at
+        the face or its bed stands above the face bed; not a face the cell's own reconstruction
+        left dry (the tip of a front)."""
+        return h_inner == real(0.0) and (bed_inner > d_own or (h_other <= p.dry_depth and d_other < real(0.0)))
 
     @wp.func(module=module)
     def capped_momentum(q: real, mx: real, my: real, zx: real, zy: real, bound: real):
@@ -1185,6 +1193,8 @@ def _build(opt: TwoPhaseOptions):
         fx: wp.array3d(dtype=real), fy: wp.array3d(dtype=real), theta: wp.array3d(dtype=real),
         zx: wp.array2d(dtype=real), zy: wp.array2d(dtype=real),
         zxx: wp.array2d(dtype=real), zxy: wp.array2d(dtype=real), zyy: wp.array2d(dtype=real),
+        d_west: wp.array2d(dtype=real), d_east: wp.array2d(dtype=real),
+        d_south: wp.array2d(dtype=real), d_north: wp.array2d(dtype=real),
         dt_arr: wp.array(dtype=wp.float64), base_weight: real, stage_weight: real, p: Params,
         state_out: wp.array3d(dtype=real), static_out: wp.array2d(dtype=wp.int32),
         speed_max: wp.array(dtype=real), last_stage: int,
@@ -1465,10 +1475,17 @@ def _build(opt: TwoPhaseOptions):
                 # obstacle that passes no mass and, at zero face depth, no pressure either; the
                 # impact is inelastic (Colima: a 0.3 m solid cell in a one-cell gully kept
                 # 187 m/s against its blocked west face for seconds and set dt to 5 ms; BUG-10)
-                msx_new = blocked_component(msx_new, east, west)
-                mfx_new = blocked_component(mfx_new, east, west)
-                msy_new = blocked_component(msy_new, north, south)
-                mfy_new = blocked_component(mfy_new, north, south)
+                # (obstructed: not a face the cell's own reconstruction left dry, the tip of a
+                # front under a compressive limiter: the chute's MC run lost half its volume's
+                # front; docs/ACCURACY.md, fourth session)
+                blocked_e = obstructed(east, fx[K_BL, jj, ii + 1], d_east[j, i], d_west[j, i + 1], prim[P_H, j, i + 1], p)
+                blocked_w = obstructed(west, fx[K_BR, jj, ii], d_west[j, i], d_east[j, i - 1], prim[P_H, j, i - 1], p)
+                blocked_n = obstructed(north, fy[K_BL, jj + 1, ii], d_north[j, i], d_south[j + 1, i], prim[P_H, j + 1, i], p)
+                blocked_s = obstructed(south, fy[K_BR, jj, ii], d_south[j, i], d_north[j - 1, i], prim[P_H, j - 1, i], p)
+                msx_new = blocked_component(msx_new, blocked_e, blocked_w)
+                mfx_new = blocked_component(mfx_new, blocked_e, blocked_w)
+                msy_new = blocked_component(msy_new, blocked_n, blocked_s)
+                mfy_new = blocked_component(mfy_new, blocked_n, blocked_s)
         if qs_new < dry_mass:
             msx_new = real(0.0)
             msy_new = real(0.0)

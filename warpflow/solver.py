@@ -528,7 +528,8 @@ class SinglePhaseSolver:
             self._phase([(k.update, dim(b1 - b0, c1 - c0), [
                 bi["q"], bi["mx"], bi["my"], self._static[src], bb["q"], bb["mx"], bb["my"],
                 self.faces_x, self.faces_y, self.theta,
-                g["zx"], g["zy"], g["zxx"], g["zxy"], g["zyy"], g["c"], g["jac"], pv["vx"], pv["vy"], pv["r"],
+                g["zx"], g["zy"], g["zxx"], g["zxy"], g["zyy"], g["d_west"], g["d_east"], g["d_south"], g["d_north"],
+                g["c"], g["jac"], pv["vx"], pv["vy"], pv["r"],
                 self.dt_arr, self.real(a), self.real(b), arg,
                 bo["q"], bo["mx"], bo["my"], self._static[dst],
                 self.speed_max, int(last), self.negative_count, self.negative_mass, b0, c0, slot])

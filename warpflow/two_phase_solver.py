@@ -534,7 +534,7 @@ class TwoPhaseSolver:
                 for b0, b1 in bands])
             self._phase([(k.update, (b1 - b0, c1 - c0), [
                 si, self.prim, self._static[src], sb, self.faces_x, self.faces_y, self.theta,
-                g["zx"], g["zy"], g["zxx"], g["zxy"], g["zyy"],
+                g["zx"], g["zy"], g["zxx"], g["zxy"], g["zyy"], g["d_west"], g["d_east"], g["d_south"], g["d_north"],
                 self.dt_arr, self.real(a), self.real(b), self.params,
                 so, self._static[dst], self.speed_max, int(last),
                 self.negative_count, self.negative_mass, self.max_nu, b0, c0, slot])
