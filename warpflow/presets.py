@@ -43,8 +43,8 @@ PRESETS: dict[str, Preset] = {p.name: p for p in (
     Preset(
         "fast",
         ("numerics.limiter=minmod", "numerics.integrator=rk2", "numerics.cfl=0.25", "numerics.precision=float32"),
-        "the paper's scheme at the largest CFL number the scene allows: L1 error 0.996 / 0.95 / 1.02 x the "
-        "paper's (Mangeney / smooth waves / chute) for 0.38 / 0.40 / 0.41 x its CPU time; on the front at "
+        "the paper's scheme at the largest CFL number the scene allows: L1 error 0.996 / 0.956 / 1.03 x the "
+        "paper's (Mangeney / smooth waves / chute) for 0.41 / 0.41 / 0.54 x its CPU time (fourth session); on the front at "
         "every grid of the Mangeney and smooth problems and at 2 of the 4 chute grids (balanced at the "
         "others). The error changes by at most 6% between CFL 0.1 and 0.5 on all three problems; runs "
         "stayed stable to 0.5, lost accuracy at 0.75 and the chute blew up at 1.0",
@@ -53,18 +53,19 @@ PRESETS: dict[str, Preset] = {p.name: p for p in (
         "balanced",
         ("numerics.limiter=generalized_minmod", "numerics.theta=1.5", "numerics.integrator=rk2", "numerics.cfl=0.2",
          "numerics.precision=float32"),
-        "a sharper limiter for a quarter more steps than fast: L1 0.68 / 0.77 / 0.83 x the paper's for 0.50 / "
-        "0.50 / 0.56 x its CPU time; on the front at every grid of the Mangeney problem and of the chute and "
+        "a sharper limiter for a quarter more steps than fast: L1 0.676 / 0.769 / 0.84 x the paper's for 0.54 / "
+        "0.51 / 0.57 x its CPU time (fourth session); on the front at every grid of the Mangeney problem and of the chute and "
         "at four of the five of the smooth problem; more accurate (0.55-0.91 x) and cheaper (0.45-0.59 x) than "
         "the paper's numerics on every grid of every problem",
     ),
     Preset(
         "reference",
         ("numerics.limiter=mc", "numerics.integrator=rk2", "numerics.cfl=0.1", "numerics.precision=float64"),
-        "the most accurate settings measured, for verification: L1 0.64 / 0.73 / 0.86 x the paper's for "
-        "1.11 / 1.08 / 1.36 x its CPU time; the lowest error of all settings (or tied) on every grid of the "
-        "Mangeney and smooth problems (float64 removes the float32 round-off floor: smooth waves at N = 800, L1 "
-        "6.8e-5 against 1.9e-4 for the paper's float32). On the chute balanced is as accurate and cheaper. "
+        "the most accurate settings measured on the 1-D problems, for verification: L1 0.642 / 0.736 / 1.32 x "
+        "the paper's for 1.21 / 1.13 / 1.30 x its CPU time (fourth session); the lowest error of all settings "
+        "(or tied) on every grid of the Mangeney and smooth problems (float64 removes the float32 round-off "
+        "floor). On the chute (full physics) it is now worse than the paper's numerics (1.32 x, cause not "
+        "isolated): use balanced there (0.84 x). "
         "RK3 is not used: it never lowered the error (and in float32 its stage weights drift the mass)",
     ),
 )}
