@@ -53,3 +53,30 @@ def make_limiter(real, kind: str, theta: float = 1.5, module=None):
     if kind == "minmod":
         return minmod
     return three_point
+
+
+def make_metric_gradient(real, module=None):
+    """Return the ``@wp.func`` metric_gradient(c_m, c_0, c_p) for floating type ``real``: the cell
+    difference of c (times Delta) for the conservative pressure's (h^2/2) grad c, both kernels.
+
+    The MC-limited centred difference: on a smooth bed the centred value, capped at twice the
+    smaller one-sided difference, and zero where they disagree in sign. At a jump of the metric
+    (a one-cell cliff, EXT-2 in docs/EXTREMES.md) the centred difference handed the cliff's
+    change of c to the flat cell beside it (a deposit at the foot of a 20 m drop was pushed away
+    from it by K g c (h^2/2) 0.45 / Delta, 5 m/s^2, more than friction holds, and never stopped);
+    there the flat side's difference is 0.
+    """
+
+    @wp.func(module=module)
+    def metric_gradient(c_m: real, c_0: real, c_p: real) -> real:
+        a = c_0 - c_m
+        b = c_p - c_0
+        if a * b <= real(0.0):
+            return real(0.0)
+        centred = real(0.5) * (c_p - c_m)
+        bound = real(2.0) * wp.min(wp.abs(a), wp.abs(b))
+        if wp.abs(centred) > bound:
+            return wp.sign(centred) * bound
+        return centred
+
+    return metric_gradient

@@ -52,7 +52,7 @@ from dataclasses import dataclass
 
 import warp as wp
 
-from .limiters import make_limiter
+from .limiters import make_limiter, make_metric_gradient
 
 GHOST = 2
 FACE_COMPONENTS = 9
@@ -110,6 +110,7 @@ def _build(opt: SinglePhaseOptions):
     # forward only: no adjoint code (a cold compile takes half the time or less)
     wp.get_module(module).options["enable_backward"] = False
     limited = make_limiter(real, opt.limiter, opt.theta, module=module)
+    metric_gradient = make_metric_gradient(real, module=module)  # conservative pressure's grad c (EXT-2)
     vec4 = wp.types.vector(length=4, dtype=real)
 
     class Params:
@@ -191,27 +192,6 @@ def _build(opt: SinglePhaseOptions):
                 return p.k_active
             return p.k_passive
         return p.earth_pressure
-
-    @wp.func(module=module)
-    def metric_gradient(c_m: real, c_0: real, c_p: real) -> real:
-        """Cell difference of c for the conservative pressure's (h^2/2) grad c (times Delta): the
-        centred difference, bounded by twice the smaller one-sided one, zero where they disagree
-        in sign (the MC limiter: the centred value wherever their ratio lies in [1/3, 3], as on a
-        resolved smooth bed; the order study's Gaussian bump is clipped at its crest and far
-        tails, which moves its differences by about 1 %). At a jump of the metric (a one-cell
-        cliff, EXT-2) the centred difference hands the cliff's change of c to the flat cell
-        beside it: a deposit at the foot of a 20 m drop was pushed away from it by
-        K g c (h^2/2) 0.45 / Delta, 5 m/s^2, more than friction holds, and never stopped. There
-        the flat side's difference is 0."""
-        a = c_0 - c_m
-        b = c_p - c_0
-        if a * b <= real(0.0):
-            return real(0.0)
-        centred = real(0.5) * (c_p - c_m)
-        bound = real(2.0) * wp.min(wp.abs(a), wp.abs(b))
-        if wp.abs(centred) > bound:
-            return wp.sign(centred) * bound
-        return centred
 
     @wp.func(module=module)
     def curvature_kappa(vx: real, vy: real, zxx: real, zxy: real, zyy: real, c: real) -> real:

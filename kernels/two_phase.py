@@ -55,7 +55,7 @@ from dataclasses import dataclass
 
 import warp as wp
 
-from .limiters import make_limiter
+from .limiters import make_limiter, make_metric_gradient
 
 GHOST = 2
 NCELL = 15  # components of a cell's primitives (vecC, the C_* indices of _build)
@@ -153,6 +153,7 @@ def _build(opt: TwoPhaseOptions):
     # forward only: no adjoint code (a cold compile takes half the time or less)
     wp.get_module(module).options["enable_backward"] = False
     limited = make_limiter(real, opt.limiter, opt.theta, module=module)
+    metric_gradient = make_metric_gradient(real, module=module)  # conservative pressure's grad c (EXT-2)
 
     # ----------------------------------------------------------- component indices
     fields = state_fields(opt)
@@ -265,21 +266,6 @@ def _build(opt: TwoPhaseOptions):
         Used for the phase velocities (q = h nu_a) and the tracers e (q = h nu_f), Z (q = h nu_s)."""
         q4 = q * q * q * q
         return real(1.4142135623730951) * q * qu / wp.sqrt(q4 + wp.max(q4, p.desing_depth4))
-
-    @wp.func(module=module)
-    def metric_gradient(c_m: real, c_0: real, c_p: real) -> real:
-        """Cell difference of c for the conservative pressure's (h^2/2) grad c (times Delta):
-        the MC-limited centred difference (single_phase.metric_gradient: a jump of the metric
-        is not handed to the flat cell beside it, EXT-2)."""
-        a = c_0 - c_m
-        b = c_p - c_0
-        if a * b <= real(0.0):
-            return real(0.0)
-        centred = real(0.5) * (c_p - c_m)
-        bound = real(2.0) * wp.min(wp.abs(a), wp.abs(b))
-        if wp.abs(centred) > bound:
-            return wp.sign(centred) * bound
-        return centred
 
     @wp.func(module=module)
     def curvature_kappa(vx: real, vy: real, zxx: real, zxy: real, zyy: real, c: real) -> real:

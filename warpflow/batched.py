@@ -305,8 +305,7 @@ class BatchedSinglePhaseSolver:
         r0, r1, c0, c1 = region
         return (r0 // q * q, min(self.ny, -(-r1 // q) * q), c0 // q * q, min(self.nx, -(-c1 // q) * q))
 
-    def _bands(self, r0: int, r1: int, c0: int, c1: int, balance: bool = False):
-        """Even row bands (``balance`` is ignored: a row holds every member's cells)."""
+    def _bands(self, r0: int, r1: int, c0: int, c1: int):
         cells = self.members * (r1 - r0) * (c1 - c0)
         n = max(1, min(self.threads, MAX_BANDS, r1 - r0, cells // MIN_BAND_CELLS))
         edges = [r0 + (r1 - r0) * k // n for k in range(n + 1)]

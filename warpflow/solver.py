@@ -16,7 +16,6 @@ from .dem.metrics import pad_bed, terrain_metrics
 
 MAX_BANDS = 64  # reduction slots: one per band of rows launched from its own CPU thread
 MIN_BAND_CELLS = 1 << 12  # below this many cells per band, threads cost more than they save
-WET_CELL_COST = 8  # a cell with mass against an empty one (early exits), for balancing the bands
 GHOST = 2  # must equal kernels.single_phase.GHOST (checked at construction)
 
 # SSP Runge-Kutta stages as (base_weight, stage_weight): U_out = a U^n + b (U_in + dt L(U_in))
@@ -460,26 +459,11 @@ class SinglePhaseSolver:
     def _launch(self, kernel, dim, inputs):
         launch(self, kernel, dim, inputs)
 
-    def _bands(self, r0: int, r1: int, c0: int, c1: int, balance: bool = True):
-        """Row bands of the region for the CPU worker threads. With ``balance`` their edges split
-        the estimated work evenly rather than the rows: a cell with mass costs about WET_CELL_COST
-        times an empty one (dry faces and empty cells exit early), so even rows would leave one
-        thread waiting for the band holding the flow. (Results do not depend on the bands.)"""
+    def _bands(self, r0: int, r1: int, c0: int, c1: int):
+        """Row bands of the region for the CPU worker threads (results do not depend on them)."""
         n = max(1, min(self.threads, MAX_BANDS, (r1 - r0) * (c1 - c0) // MIN_BAND_CELLS))
-        if n == 1:
-            return [(r0, r1)]
         edges = [r0 + (r1 - r0) * k // n for k in range(n + 1)]
-        if balance:
-            wet = np.count_nonzero(self._mass_window(r0, r1, c0, c1) > 0, axis=1)
-            work = np.cumsum((c1 - c0) + (WET_CELL_COST - 1) * wet)
-            cuts = np.searchsorted(work, work[-1] * np.arange(1, n) / n)
-            edges = [r0] + [r0 + int(k) + 1 for k in cuts] + [r1]
-            edges = sorted(set(min(max(e, r0), r1) for e in edges))
         return list(zip(edges[:-1], edges[1:]))
-
-    def _mass_window(self, r0: int, r1: int, c0: int, c1: int) -> np.ndarray:
-        """The mass of the cells of a region at the start of the step (a view, CPU only)."""
-        return self.state["q"].numpy()[r0 + GHOST:r1 + GHOST, c0 + GHOST:c1 + GHOST]
 
     def _phase(self, launches):
         """Run independent launches (bands of one kernel): in worker threads on the CPU (Warp
@@ -508,7 +492,7 @@ class SinglePhaseSolver:
         # the primitives of every cell a stencil of the region reads: two cells beyond it
         # (faces), in padded indices (GHOST = 2: always inside the padded array)
         pr0, pr1, pc0, pc1 = r0 + GHOST - 2, r1 + GHOST + 2, c0 + GHOST - 2, c1 + GHOST + 2
-        prim_bands = self._bands(pr0, pr1, pc0, pc1, balance=False)
+        prim_bands = self._bands(pr0, pr1, pc0, pc1)
         pv = self.primitives
         for n, ((a, b), (src, base, dst)) in enumerate(zip(stages, plan)):
             last = n == len(stages) - 1

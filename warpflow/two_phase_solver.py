@@ -462,11 +462,6 @@ class TwoPhaseSolver:
     _launch = SinglePhaseSolver._launch
     _bands = SinglePhaseSolver._bands
 
-    def _mass_window(self, r0: int, r1: int, c0: int, c1: int) -> np.ndarray:
-        """Both phases' mass of the cells of a region at the start of the step (CPU only)."""
-        s = self.state.numpy()
-        window = (slice(r0 + GHOST, r1 + GHOST), slice(c0 + GHOST, c1 + GHOST))
-        return s[(0,) + window] + s[(1,) + window]
     _phase = SinglePhaseSolver._phase
     _quantised = SinglePhaseSolver._quantised
     _replay = SinglePhaseSolver._replay
@@ -517,7 +512,7 @@ class TwoPhaseSolver:
         # the primitives of every cell a stencil of the region reads: two cells beyond it, in
         # padded indices (GHOST = 2: always inside the padded array)
         pr0, pr1, pc0, pc1 = r0 + GHOST - 2, r1 + GHOST + 2, c0 + GHOST - 2, c1 + GHOST + 2
-        prim_bands = self._bands(pr0, pr1, pc0, pc1, balance=False)
+        prim_bands = self._bands(pr0, pr1, pc0, pc1)
         for n, ((a, b), (src, base, dst)) in enumerate(zip(stages, plan)):
             last = n == len(stages) - 1
             si, sb, so = self._buffers[src], self._buffers[base], self._buffers[dst]
