@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+import warpflow.solver
 from warpflow import dem
 from warpflow.kernels.single_phase import SinglePhaseOptions
 from warpflow.solver import Boundaries, SinglePhaseParameters, SinglePhaseSolver
@@ -30,16 +31,118 @@ def _granular_run(active_region: bool, threads: int):
     return s
 
 
-@pytest.mark.parametrize("active_region, threads", [(True, 1), (False, 2), (True, 2)])
-def test_regions_and_bands_change_nothing(active_region, threads):
+@pytest.mark.parametrize("active_region, threads", [(True, 1), (False, 2), (True, 2), (True, 3)])
+def test_regions_and_bands_change_nothing(monkeypatch, active_region, threads):
     """A granular pile collapsing over rugged terrain (open sides, float64), 60 steps: the active
-    region (the wet cells' bounding box plus a halo) and two row bands in worker threads give the
-    bitwise same depth, velocity and time as the full domain on one thread."""
+    region (the wet cells' bounding box plus a halo) and two or three row bands in band threads
+    (warpflow.bands) give the bitwise same depth, velocity and time as the full domain on one
+    thread."""
     reference = _granular_run(False, 1)
+    monkeypatch.setattr(warpflow.solver, "MIN_BAND_CELLS", 64)  # bands even on this small grid
     other = _granular_run(active_region, threads)
+    assert len(other._bands(0, other.ny, 0, other.nx)) == threads
     assert other.time == reference.time
     assert np.array_equal(other.depth(), reference.depth())
     for a, b in zip(other.velocity(), reference.velocity()):
         assert np.array_equal(a, b)
     # the flow covered only part of the grid, so the active region really was smaller
     assert (reference.depth() > 0).mean() < 0.8
+
+
+def _mixture_run(active_region: bool, threads: int):
+    from warpflow.kernels.two_phase import TwoPhaseOptions
+    from warpflow.two_phase_solver import TwoPhaseParameters, TwoPhaseSolver
+
+    terrain = dem.rugged(48, 40, 2.0, amplitude=1.0, base_slope_deg=20.0, seed=5)
+    g = terrain.grid
+    s = TwoPhaseSolver(terrain.z, g.dx, g.dy, TwoPhaseOptions(precision="float64", pore_pressure=True,
+                                                              hypoplasticity=True),
+                       TwoPhaseParameters(basal_friction_deg=20.0, cfl=0.2, dry_depth=1e-4,
+                                          desingularisation_depth=1e-3, euler=0.00125, euler_basal=0.125,
+                                          hypoplastic_number=1.5),
+                       Boundaries(False, False, False, False), threads=threads, active_region=active_region)
+    pile = dem.paraboloid_cap(g, g.x0 + 30.0, g.y0 + 40.0, 10.0, 10.0, 3.0)
+    s.set_state(pile, 0.0, 0.0, solid_fraction=0.6, pore_pressure=0.001, stress=0.1)
+    s.track_maxima(1e-3)
+    for _ in range(40):
+        s.step(1e30)
+    return s
+
+
+@pytest.mark.parametrize("active_region, threads", [(False, 2), (True, 3)])
+def test_two_phase_bands_change_nothing(monkeypatch, active_region, threads):
+    """The full two-phase model (pore pressure, hypoplastic stress) on rugged terrain, 40 steps:
+    row bands in band threads, with or without the active region, give the bitwise same state
+    (every field, the maxima) and time as one thread on the full domain."""
+    reference = _mixture_run(False, 1)
+    monkeypatch.setattr(warpflow.solver, "MIN_BAND_CELLS", 64)
+    other = _mixture_run(active_region, threads)
+    assert len(other._bands(0, other.ny, 0, other.nx)) == threads
+    assert other.time == reference.time
+    a, b = other.checkpoint(), reference.checkpoint()
+    assert a.keys() == b.keys()
+    slots = {"speed_max": np.max, "max_nu": np.max, "negative_count": np.sum}  # one slot per band
+    for k in a:
+        if k in slots:
+            assert slots[k](a[k]) == slots[k](b[k]), k
+        elif k == "negative_mass":  # summed over bands in another order
+            np.testing.assert_allclose(a[k].sum(), b[k].sum(), rtol=1e-12, atol=0)
+        else:
+            np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+
+
+class _Recorder:
+    """A stand-in for a recorded launch: notes (segment, band) in a shared log."""
+
+    def __init__(self, log, tag, fail=False):
+        self.log, self.tag, self.fail = log, tag, fail
+
+    def launch(self):
+        if self.fail:
+            raise ValueError(f"launch {self.tag} failed")
+        self.log.append(self.tag)
+
+
+def test_band_runner_orders_segments_and_reports_errors():
+    """warpflow.bands: every band of a segment runs before any band of the next one (barrier),
+    a band's launches run in order, an error in a worker band reaches the caller after the
+    others finished the program, and the runner keeps working afterwards and closes."""
+    import threading
+
+    from warpflow.bands import BandRunner, segments
+
+    log = []
+    lock = threading.Lock()
+
+    class Locked(_Recorder):
+        def launch(self):
+            with lock:
+                super().launch()
+
+    runner = BandRunner(2)
+    program = [[[Locked(log, (s, b, n)) for n in range(2)] for b in range(3)] for s in range(4)]
+    for _ in range(3):
+        log.clear()
+        runner.run(program)
+        assert len(log) == 4 * 3 * 2
+        assert [t[0] for t in log] == sorted(t[0] for t in log)  # segments in order
+        for b in range(3):
+            assert [t for t in log if t[1] == b] == [(s, b, n) for s in range(4) for n in range(2)]
+    bad = [[[Locked(log, "a")], [Locked(log, "b")]], [[Locked(log, "c")], [_Recorder(log, "d", fail=True)]],
+           [[Locked(log, "e")], [Locked(log, "f")]]]
+    log.clear()
+    with pytest.raises(ValueError, match="launch d failed"):
+        runner.run(bad)
+    assert set(log) == {"a", "b", "c", "e"}  # the failing band stops, the others finish
+    log.clear()
+    runner.run(program)
+    assert len(log) == 24
+    runner.close()
+    runner.close()
+    assert not any(t.is_alive() for t in runner._threads)
+    with pytest.raises(RuntimeError, match="after close"):
+        runner.run(program)
+    # phases -> segments: a phase that follows joins the one before, one-band phases run together
+    x = [segments([(["p0", "p1"], False), (["f0", "f1"], False), (["g0", "g1"], True), (["c"], False),
+                   (["d"], False), (["u0", "u1"], False)])]
+    assert x[0] == [[["p0"], ["p1"]], [["f0", "g0"], ["f1", "g1"]], [["c", "d"]], [["u0"], ["u1"]]]

@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .solver import GHOST, MAX_BANDS, MIN_BAND_CELLS, RK_STAGES, Boundaries, SinglePhaseParameters, \
-    SinglePhaseSolver, bed_geometry, init_cell_arrays, init_launch_settings, kernel_params, launch
+    SinglePhaseSolver, bed_geometry, init_cell_arrays, init_launch_settings, kernel_params, launch, run_step
 
 #: Largest number of cells (members x grid) stepped in one batch; larger groups are split.
 MAX_BATCH_CELLS = 1 << 24
@@ -314,15 +314,7 @@ class BatchedSinglePhaseSolver:
     def _launch(self, kernel, dim, inputs):
         launch(self, kernel, dim, inputs)
 
-    def _phase(self, launches):
-        """Independent launches (bands of rows of every member): in worker threads on the CPU,
-        in order on CUDA."""
-        if self._pool is None or len(launches) == 1:
-            for launch in launches:
-                self._launch(*launch)
-            return
-        for f in [self._pool.submit(self._launch, *launch) for launch in launches]:
-            f.result()
+    _phase = SinglePhaseSolver._phase  # bands of rows of every member (run_phase)
 
     def _step_launches(self, region):
         """One Runge-Kutta step of every member, restricted to ``region`` (rows within a member):
@@ -387,7 +379,7 @@ class BatchedSinglePhaseSolver:
                 self._replay(region, chunk)
             else:
                 for _ in range(chunk):
-                    self._step_launches(region)
+                    run_step(self, region)
                     if (self.times() >= goal).all():
                         break
 

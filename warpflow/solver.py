@@ -173,6 +173,9 @@ def _argument_key(value):
     keeps them for its lifetime), the value for numbers."""
     if isinstance(value, (bool, int, float, np.generic)):
         return (type(value), value)
+    scalar = getattr(value, "_type_", None) is not None and not hasattr(value, "ptr") and hasattr(value, "value")
+    if scalar:  # a Warp scalar (wp.float32(0.5)): made afresh at each call, identified by its value
+        return (type(value), value.value)
     return id(value)
 
 
@@ -180,43 +183,84 @@ def _argument_key(value):
 MAX_RECORDED_LAUNCHES = 512
 
 
-def launch(solver, kernel, dim, inputs) -> None:
-    """``wp.launch`` on the solver's device. On the CPU a launch is recorded once per distinct
-    (kernel, dimensions, arguments) and replayed: a step repeats the same launches with the same
-    arrays until the active region changes, and replaying skips Warp's argument packing (about
-    50-70 us of Python per launch, more than a small kernel's work)."""
-    wp = solver.wp
-    if not solver.device.is_cpu:
-        wp.launch(kernel, dim=dim, inputs=inputs, device=solver.device)
-        return
+def recorded(solver, kernel, dim, inputs):
+    """The recorded CPU launch (`warp.Launch`) of ``kernel`` over ``dim`` with ``inputs``:
+    recorded once per distinct (kernel, dimensions, arguments) and kept, since a step repeats the
+    same launches with the same arrays until the active region changes; replaying one skips
+    Warp's argument packing (about 50-70 us of Python per launch, more than a small kernel's work)."""
     key = (kernel, dim if isinstance(dim, int) else tuple(dim), tuple(_argument_key(x) for x in inputs))
     commands = solver._commands
     command = commands.get(key)
     if command is None:
-        command = wp.launch(kernel, dim=dim, inputs=inputs, device=solver.device, record_cmd=True)
+        command = solver.wp.launch(kernel, dim=dim, inputs=inputs, device=solver.device, record_cmd=True)
         if len(commands) >= MAX_RECORDED_LAUNCHES:
             commands.pop(next(iter(commands)))
         commands[key] = (command, inputs)  # the inputs keep the ids of the key alive
+        return command
+    return command[0]
+
+
+def launch(solver, kernel, dim, inputs) -> None:
+    """``wp.launch`` on the solver's device; on the CPU a `recorded` launch, replayed, or while a
+    step is being assembled for the band threads (`run_step`) a one-band phase of it."""
+    if not solver.device.is_cpu:
+        solver.wp.launch(kernel, dim=dim, inputs=inputs, device=solver.device)
+        return
+    command = recorded(solver, kernel, dim, inputs)
+    if solver._program is not None:
+        solver._program.append(([command], False))
     else:
-        command = command[0]
-    command.launch()
+        command.launch()
+
+
+def run_phase(solver, launches, follows: bool = False) -> None:
+    """Independent launches (one per band of rows) of one phase of a step. On the CPU with band
+    threads, while `run_step` assembles the step, the phase joins its program (``follows``: it
+    reads nothing the phase before it wrote in other bands, so no barrier is needed in between);
+    otherwise the launches run in order."""
+    if solver.device.is_cpu and solver._program is not None:
+        solver._program.append(([recorded(solver, *x) for x in launches], follows))
+        return
+    for x in launches:
+        launch(solver, *x)
+
+
+def run_step(solver, region) -> None:
+    """One step of ``solver`` (its ``_step_launches``) on the CPU: with band threads, its phases
+    are assembled first and run by the `BandRunner` with a barrier between dependent phases."""
+    runner = solver._runner
+    if runner is None:
+        solver._step_launches(region)
+        return
+    from .bands import segments
+
+    solver._program = phases = []
+    try:
+        solver._step_launches(region)
+    finally:
+        solver._program = None
+    runner.run(segments(phases))
 
 
 def init_launch_settings(solver, threads: int, active_region: bool) -> None:
     """How a solver launches (shared by SinglePhaseSolver, TwoPhaseSolver and BatchedSolver):
-    CPU worker threads for row bands (Warp releases the GIL during a CPU launch), the active
-    region and how often it is recomputed, and the CUDA graphs of replayed steps."""
+    CPU band threads for row bands (Warp releases the GIL during a CPU launch; warpflow.bands),
+    the active region and how often it is recomputed, and the CUDA graphs of replayed steps."""
     solver.threads = max(1, int(threads)) if solver.device.is_cpu else 1
-    solver._pool = None
+    solver._runner = None
+    solver._program = None  # the phases of the step being assembled (run_step)
     if solver.threads > 1:
-        from concurrent.futures import ThreadPoolExecutor
+        import weakref
 
-        solver._pool = ThreadPoolExecutor(max_workers=solver.threads, thread_name_prefix="warpflow-band")
+        from .bands import BandRunner
+
+        solver._runner = BandRunner(solver.threads - 1)
+        weakref.finalize(solver, solver._runner.close)
     solver.active_region = bool(active_region)
     solver.region_refresh = 8 if solver.device.is_cpu else 32
     solver.use_graphs = True
     solver._graphs = {}
-    solver._commands = {}  # recorded CPU launches (`launch`)
+    solver._commands = {}  # recorded CPU launches (`recorded`)
 
 
 class SinglePhaseSolver:
@@ -465,17 +509,9 @@ class SinglePhaseSolver:
         edges = [r0 + (r1 - r0) * k // n for k in range(n + 1)]
         return list(zip(edges[:-1], edges[1:]))
 
-    def _phase(self, launches):
-        """Run independent launches (bands of one kernel): in worker threads on the CPU (Warp
-        releases the GIL during a CPU launch), in order on CUDA."""
-        if self._pool is None or len(launches) == 1:
-            for launch in launches:
-                self._launch(*launch)
-            return
-        futures = [self._pool.submit(self._launch, *launch) for launch in launches[1:]]
-        self._launch(*launches[0])  # the calling thread takes the first band
-        for f in futures:
-            f.result()
+    def _phase(self, launches, follows: bool = False):
+        """One phase of a step: independent launches, one per band of rows (`run_phase`)."""
+        run_phase(self, launches, follows)
 
     def _step_launches(self, region):
         """All launches of one Runge-Kutta step restricted to ``region`` (cells outside are dry
@@ -505,7 +541,7 @@ class SinglePhaseSolver:
                 g["d_east"], arg, self.faces_x, b0, c0]) for b0, b1 in bands])
             self._phase([(k.face_y, dim(b1 - b0 + (b1 == r1), c1 - c0), [
                 bi["q"], pv["vx"], pv["vy"], self._static[src], g["c"], g["jac"], g["ann_y"], g["d_south"],
-                g["d_north"], arg, self.faces_y, b0, c0]) for b0, b1 in bands])
+                g["d_north"], arg, self.faces_y, b0, c0]) for b0, b1 in bands], follows=True)  # independent of face_x
             self._phase([(k.drain, dim(b1 - b0, c1 - c0), [
                 bi["q"], self.faces_x, self.faces_y, self.dt_arr, arg, self.theta, b0, c0])
                 for b0, b1 in bands])
@@ -582,7 +618,7 @@ class SinglePhaseSolver:
                 self._replay(region, chunk)
             else:
                 for _ in range(chunk):
-                    self._step_launches(region)
+                    run_step(self, region)
                     if self.time >= t_target:
                         break
 

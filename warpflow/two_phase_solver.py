@@ -523,7 +523,7 @@ class TwoPhaseSolver:
                 b0, c0]) for b0, b1 in bands])
             self._phase([(k.face_y, (b1 - b0 + (b1 == r1), c1 - c0), [
                 si, self.prim, self._static[src], g["zx"], g["zy"], g["d_south"], g["d_north"], self.params, self.faces_y,
-                b0, c0]) for b0, b1 in bands])
+                b0, c0]) for b0, b1 in bands], follows=True)  # independent of face_x
             self._phase([(k.drain, (b1 - b0, c1 - c0), [
                 si, self.faces_x, self.faces_y, self.dt_arr, self.params, self.theta, b0, c0])
                 for b0, b1 in bands])

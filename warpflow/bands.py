@@ -1,0 +1,150 @@
+"""Worker threads that run the row bands of a CPU step, with one barrier between dependent phases.
+
+Warp runs a CPU kernel on one core and releases the GIL during the launch, so bands of rows
+launched from several threads run in parallel. A step is a short program of phases (the
+primitives, the faces, the draining factors, the update, the ghost cells, per stage); a phase
+reads what the one before wrote, so the threads meet between phases. Handing each phase to a
+thread pool cost about 90 us per phase on the 2-core machine (a future's round trip), more than
+a third of a small kernel; here each worker gets the whole step at once and the threads meet at
+a barrier instead: ``pthread_barrier_wait`` through ctypes (about 30 us, the GIL released while
+waiting), or ``threading.Barrier`` where the C library has none (macOS, Windows).
+
+The partition into bands never changes a result: every kernel writes only its own cells (and
+its own reduction slot), see `warpflow.solver.SinglePhaseSolver._bands`.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import threading
+
+__all__ = ["BandRunner"]
+
+
+class _PthreadBarrier:
+    """A POSIX barrier for ``parties`` threads (glibc); AttributeError/OSError where unavailable."""
+
+    def __init__(self, parties: int):
+        libc = ctypes.CDLL(None)
+        self._wait = libc.pthread_barrier_wait
+        self._destroy = libc.pthread_barrier_destroy
+        self._buffer = ctypes.create_string_buffer(256)  # >= sizeof(pthread_barrier_t) (32 on x86-64)
+        if libc.pthread_barrier_init(self._buffer, None, parties) != 0:
+            raise OSError("pthread_barrier_init failed")
+
+    def wait(self):
+        self._wait(self._buffer)
+
+    def close(self):
+        self._destroy(self._buffer)
+
+
+def _barrier(parties: int):
+    try:
+        return _PthreadBarrier(parties)
+    except (AttributeError, OSError):
+        return threading.Barrier(parties)
+
+
+class BandRunner:
+    """``workers`` threads that, with the calling thread, run the bands of a program.
+
+    A program is a list of segments; segment s is a list over bands of the recorded launches
+    (`warp.Launch`) that band runs in order; band 0 runs on the calling thread, band k on worker
+    k. All threads meet at a barrier between segments, so a segment sees everything the earlier
+    ones wrote. The runner holds no reference to its solver (it can be collected; `close` ends
+    the threads)."""
+
+    def __init__(self, workers: int):
+        self.workers = int(workers)
+        self._barrier = _barrier(self.workers + 1)
+        self._program = None
+        self._errors: list[BaseException] = []
+        self._closed = False
+        self._threads = [threading.Thread(target=self._work, args=(k,), name=f"warpflow-band-{k}", daemon=True)
+                         for k in range(1, self.workers + 1)]
+        for t in self._threads:
+            t.start()
+
+    def _run_band(self, segment, band: int):
+        if band < len(segment):
+            for command in segment[band]:
+                command.launch()
+
+    def _work(self, band: int):
+        wait = self._barrier.wait
+        while True:
+            wait()  # the program is set
+            program = self._program
+            if program is None:
+                return
+            failed = False
+            for s, segment in enumerate(program):
+                if s:
+                    wait()
+                if not failed:
+                    try:
+                        self._run_band(segment, band)
+                    except BaseException as error:  # keep meeting the others; the caller raises it
+                        self._errors.append(error)
+                        failed = True
+            wait()  # done
+
+    def run(self, program) -> None:
+        """Run ``program`` (see the class); raises the first error of any band afterwards."""
+        if self._closed:
+            raise RuntimeError("BandRunner.run after close")
+        if all(len(segment) <= 1 for segment in program):
+            for segment in program:  # one band everywhere: no thread to meet
+                self._run_band(segment, 0)
+            return
+        wait = self._barrier.wait
+        self._program = program
+        error = None
+        wait()
+        for s, segment in enumerate(program):
+            if s:
+                wait()
+            if error is None:
+                try:
+                    self._run_band(segment, 0)
+                except BaseException as e:  # meet the workers to the end before raising
+                    error = e
+        wait()
+        self._program = None
+        if error is None and self._errors:
+            error = self._errors[0]
+        self._errors.clear()
+        if error is not None:
+            raise error
+
+    def close(self) -> None:
+        """End the worker threads (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        self._program = None
+        self._barrier.wait()
+        for t in self._threads:
+            t.join()
+        if isinstance(self._barrier, _PthreadBarrier):
+            self._barrier.close()
+
+
+def segments(phases) -> list:
+    """The segments of `BandRunner.run` from a step's phases in order: each phase is
+    ``(commands, follows)`` with ``commands`` one recorded launch per band; a phase that
+    ``follows`` joins the segment before it (it reads nothing that segment wrote in other bands),
+    and so does a one-band phase after a one-band segment (same thread, in order)."""
+    program: list[list[list]] = []
+    for commands, follows in phases:
+        single = len(commands) == 1
+        if program and (follows or (single and len(program[-1]) == 1)):
+            last = program[-1]
+            if len(commands) > len(last):
+                last.extend([] for _ in range(len(commands) - len(last)))
+            for band, command in enumerate(commands):
+                last[band].append(command)
+        else:
+            program.append([[command] for command in commands])
+    return program
