@@ -1,6 +1,7 @@
 """Device-side clock: the CFL step size and the simulated time, without a host round trip.
 
-``choose_dt`` reads the largest signal speed of the last step (``max a/Delta`` over cells,
+``choose_dt`` reads the largest signal speed of the last step (``max a/Delta`` over cells, in
+the first ``slots`` elements of ``speed_max``: one per band of rows, SLOT_STRIDE apart,
 MODEL §5.4), picks ``dt = cfl / speed`` (capped by ``max_dt`` when > 0), shortens it to land
 exactly on ``target``, advances ``time`` and the step counter (steps with dt > 0), and resets the
 speed accumulator for the next step (only after a step with dt > 0: a zero step changes nothing,
@@ -58,6 +59,7 @@ def clock_step(
 @wp.kernel
 def choose_dt(
     speed_max: wp.array(dtype=Any),
+    slots: int,
     time: wp.array(dtype=wp.float64),
     target: wp.array(dtype=wp.float64),
     cfl: wp.float64,
@@ -65,12 +67,13 @@ def choose_dt(
     dt: wp.array(dtype=wp.float64),
     steps: wp.array(dtype=wp.int64),
 ):
-    clock_step(speed_max, 0, speed_max.shape[0], time, target, cfl, max_dt, dt, steps, 0)
+    clock_step(speed_max, 0, slots, time, target, cfl, max_dt, dt, steps, 0)
 
 
 @wp.kernel
 def choose_dt_members(
     speed_max: wp.array(dtype=Any),
+    slots: int,
     time: wp.array(dtype=wp.float64),
     target: wp.array(dtype=wp.float64),
     cfl: wp.float64,
@@ -79,7 +82,6 @@ def choose_dt_members(
     steps: wp.array(dtype=wp.int64),
 ):
     """One clock per batch member m (launch dim = members): its own dt, time, target and step
-    count from its own ``speed_max.shape[0] / members`` speed slots."""
+    count from the first ``slots`` of its own ``speed_max.shape[0] / members`` speed slots."""
     m = wp.tid()
-    slots = speed_max.shape[0] / time.shape[0]
-    clock_step(speed_max, m * slots, slots, time, target, cfl, max_dt, dt, steps, m)
+    clock_step(speed_max, m * (speed_max.shape[0] / time.shape[0]), slots, time, target, cfl, max_dt, dt, steps, m)

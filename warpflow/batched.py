@@ -35,8 +35,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .solver import GHOST, MAX_BANDS, MIN_BAND_CELLS, RK_STAGES, Boundaries, SinglePhaseParameters, \
-    SinglePhaseSolver, bed_geometry, init_cell_arrays, init_launch_settings, kernel_params, launch, run_step
+from .solver import GHOST, MAX_BANDS, MIN_BAND_CELLS, REDUCTION_SLOTS, RK_STAGES, Boundaries, SinglePhaseParameters, \
+    SinglePhaseSolver, bed_geometry, init_cell_arrays, init_launch_settings, kernel_params, launch, run_step, used_slots
 
 #: Largest number of cells (members x grid) stepped in one batch; larger groups are split.
 MAX_BATCH_CELLS = 1 << 24
@@ -50,7 +50,7 @@ class BatchedSinglePhaseSolver:
     ``parameters`` holds one `SinglePhaseParameters` per member; they may differ in anything but
     ``cfl`` and ``max_dt`` (the numerics of the batch). Arrays indexed by member: ``time_arr``,
     ``dt_arr``, ``target_arr``, ``step_count`` (N); ``speed_max``, ``negative_count``,
-    ``negative_mass`` (N x MAX_BANDS slots, member m's are m MAX_BANDS ...)."""
+    ``negative_mass`` (N x REDUCTION_SLOTS slots, member m's from m REDUCTION_SLOTS)."""
 
     FIELDS = ("q", "mx", "my")
 
@@ -107,9 +107,9 @@ class BatchedSinglePhaseSolver:
         self.dt_arr = wp.zeros(n, dtype=wp.float64, device=self.device)
         self.target_arr = wp.zeros(n, dtype=wp.float64, device=self.device)
         self.step_count = wp.zeros(n, dtype=wp.int64, device=self.device)
-        self.speed_max = wp.zeros(n * MAX_BANDS, dtype=self.real, device=self.device)
-        self.negative_count = wp.zeros(n * MAX_BANDS, dtype=wp.int32, device=self.device)
-        self.negative_mass = wp.zeros(n * MAX_BANDS, dtype=wp.float64, device=self.device)
+        self.speed_max = wp.zeros(n * REDUCTION_SLOTS, dtype=self.real, device=self.device)
+        self.negative_count = wp.zeros(n * REDUCTION_SLOTS, dtype=wp.int32, device=self.device)
+        self.negative_mass = wp.zeros(n * REDUCTION_SLOTS, dtype=wp.float64, device=self.device)
         self._bounds = wp.zeros(4 * n, dtype=wp.int32, device=self.device)
         self._regions = wp.zeros(4 * n, dtype=wp.int32, device=self.device)  # each member's (r0, r1, c0, c1)
         self._regions_now = None
@@ -129,7 +129,7 @@ class BatchedSinglePhaseSolver:
         batch.dt = self.dt_arr
         batch.regions = self._regions
         batch.rows = rows
-        batch.slots = MAX_BANDS
+        batch.slots = REDUCTION_SLOTS
         self.batch = batch
 
     # ------------------------------------------------------------------ state in / out
@@ -214,7 +214,7 @@ class BatchedSinglePhaseSolver:
         hazard maxima. ``host``: `host_arrays()` (one copy from the device for all members)."""
         a = self.host_arrays() if host is None else host
         rows = self._rows(m)
-        slots = slice(m * MAX_BANDS, (m + 1) * MAX_BANDS)
+        slots = slice(m * REDUCTION_SLOTS, (m + 1) * REDUCTION_SLOTS)
         maps = slice(m * self.member_rows, m * self.member_rows + self.ny)
         parts = {"time_arr": slice(m, m + 1), "dt_arr": slice(m, m + 1), "step_count": slice(m, m + 1),
                  "speed_max": slots, "negative_count": slots, "negative_mass": slots,
@@ -327,7 +327,7 @@ class BatchedSinglePhaseSolver:
         from .kernels.clock import choose_dt_members
 
         prm = self.parameters[0]
-        return (choose_dt_members, self.members, [self.speed_max, self.time_arr, self.target_arr,
+        return (choose_dt_members, self.members, [self.speed_max, used_slots(self), self.time_arr, self.target_arr,
                                                   self.wp.float64(prm.cfl), self.wp.float64(prm.max_dt),
                                                   self.dt_arr, self.step_count])
 

@@ -14,7 +14,12 @@ import numpy as np
 
 from .dem.metrics import pad_bed, terrain_metrics
 
-MAX_BANDS = 64  # reduction slots: one per band of rows launched from its own CPU thread
+MAX_BANDS = 16  # bands of rows, each launched from its own CPU thread (warpflow.bands)
+#: Slots of a band's reductions (speed, negative-depth events) lie this many elements apart: one
+#: 64-byte cache line each. Adjacent slots shared a line that both cores wrote for every cell (the
+#: update's atomic_max of the speed), which cost 35 % of Frank Slide's two-thread step.
+SLOT_STRIDE = 16
+REDUCTION_SLOTS = MAX_BANDS * SLOT_STRIDE  # length of the reduction arrays (fixed: checkpoints fit any thread count)
 MIN_BAND_CELLS = 1 << 12  # below this many cells per band, threads cost more than they save
 GHOST = 2  # must equal kernels.single_phase.GHOST (checked at construction)
 
@@ -168,6 +173,28 @@ def init_cell_arrays(solver, shape) -> None:
     solver.primitives = {name: wp.zeros(shape, dtype=solver.real, device=solver.device) for name in ("vx", "vy", "r")}
 
 
+def used_slots(solver) -> int:
+    """How many reduction slots the clock scans: band k writes slot k SLOT_STRIDE."""
+    return (min(solver.threads, MAX_BANDS) - 1) * SLOT_STRIDE + 1
+
+
+#: how a reduction array's slots combine (the others are per-element arrays, restored as saved)
+SLOT_REDUCTIONS = {"speed_max": np.max, "max_nu": np.max, "negative_count": np.sum, "negative_mass": np.sum}
+
+
+def restored_slots(name: str, saved, length: int) -> np.ndarray:
+    """A checkpointed array for a solver array of ``length`` elements. A reduction array is
+    folded into slot 0 (its max or sum), which the clock and the event counts read the same
+    whatever thread count or slot layout wrote it (exact for the speeds and counts; a saved
+    sum over several bands is re-associated)."""
+    saved = np.asarray(saved)
+    if name in SLOT_REDUCTIONS:
+        folded = np.zeros(length, dtype=saved.dtype)
+        folded[0] = SLOT_REDUCTIONS[name](saved)
+        return folded
+    return saved
+
+
 def _argument_key(value):
     """What identifies a launch argument: the object itself for arrays and structs (the solver
     keeps them for its lifetime), the value for numbers."""
@@ -315,9 +342,9 @@ class SinglePhaseSolver:
         self.time_arr = wp.zeros(1, dtype=wp.float64, device=self.device)
         self.dt_arr = wp.zeros(1, dtype=wp.float64, device=self.device)
         self.target_arr = wp.zeros(1, dtype=wp.float64, device=self.device)
-        self.speed_max = wp.zeros(MAX_BANDS, dtype=self.real, device=self.device)
-        self.negative_count = wp.zeros(MAX_BANDS, dtype=wp.int32, device=self.device)
-        self.negative_mass = wp.zeros(MAX_BANDS, dtype=wp.float64, device=self.device)
+        self.speed_max = wp.zeros(REDUCTION_SLOTS, dtype=self.real, device=self.device)
+        self.negative_count = wp.zeros(REDUCTION_SLOTS, dtype=wp.int32, device=self.device)
+        self.negative_mass = wp.zeros(REDUCTION_SLOTS, dtype=wp.float64, device=self.device)
         self.step_count = wp.zeros(1, dtype=wp.int64, device=self.device)
         self.max_depth = None
         init_launch_settings(self, threads, active_region)
@@ -418,7 +445,7 @@ class SinglePhaseSolver:
         self._static[0].assign(wp.array(np.asarray(d["static"]), dtype=wp.int32, device=self.device))
         for name in ("time_arr", "dt_arr", "speed_max", "step_count", "negative_count", "negative_mass"):
             arr = getattr(self, name)
-            arr.assign(wp.array(np.asarray(d[name]), dtype=arr.dtype, device=self.device))
+            arr.assign(wp.array(restored_slots(name, d[name], arr.shape[0]), dtype=arr.dtype, device=self.device))
         if "max_depth" in d:
             if self.max_depth is None:
                 self.track_maxima(float(self.arrival_depth) if hasattr(self, "arrival_depth") else 0.0)
@@ -553,7 +580,7 @@ class SinglePhaseSolver:
                 self.dt_arr, self.real(a), self.real(b), arg,
                 bo["q"], bo["mx"], bo["my"], self._static[dst],
                 self.speed_max, int(last), self.negative_count, self.negative_mass, b0, c0, slot])
-                for slot, (b0, b1) in enumerate(bands)])
+                for slot, (b0, b1) in zip(range(0, REDUCTION_SLOTS, SLOT_STRIDE), bands)])
             self._fill_ghosts(dst)
         if self.max_depth is not None:
             s = self.state
@@ -566,8 +593,8 @@ class SinglePhaseSolver:
         from .kernels.clock import choose_dt
 
         prm = self.parameters
-        return (choose_dt, 1, [self.speed_max, self.time_arr, self.target_arr, self.wp.float64(prm.cfl),
-                               self.wp.float64(prm.max_dt), self.dt_arr, self.step_count])
+        return (choose_dt, 1, [self.speed_max, used_slots(self), self.time_arr, self.target_arr,
+                               self.wp.float64(prm.cfl), self.wp.float64(prm.max_dt), self.dt_arr, self.step_count])
 
     def _launch_dim(self, *shape):
         """Launch dimensions of a per-cell kernel over ``shape`` (rows, columns)."""

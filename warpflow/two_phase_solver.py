@@ -15,8 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .solver import GHOST, MAX_BANDS, RK_STAGES, Boundaries, SinglePhaseSolver, bed_geometry, init_launch_settings, \
-    launch
+from .solver import GHOST, REDUCTION_SLOTS, RK_STAGES, SLOT_STRIDE, Boundaries, SinglePhaseSolver, bed_geometry, init_launch_settings, \
+    launch, restored_slots, used_slots
 
 
 @dataclass(frozen=True)
@@ -144,10 +144,10 @@ class TwoPhaseSolver:
         self.time_arr = wp.zeros(1, dtype=wp.float64, device=self.device)
         self.dt_arr = wp.zeros(1, dtype=wp.float64, device=self.device)
         self.target_arr = wp.zeros(1, dtype=wp.float64, device=self.device)
-        self.speed_max = wp.zeros(MAX_BANDS, dtype=self.real, device=self.device)
-        self.negative_count = wp.zeros(MAX_BANDS, dtype=wp.int32, device=self.device)
-        self.negative_mass = wp.zeros(MAX_BANDS, dtype=wp.float64, device=self.device)
-        self.max_nu = wp.zeros(MAX_BANDS, dtype=self.real, device=self.device)
+        self.speed_max = wp.zeros(REDUCTION_SLOTS, dtype=self.real, device=self.device)
+        self.negative_count = wp.zeros(REDUCTION_SLOTS, dtype=wp.int32, device=self.device)
+        self.negative_mass = wp.zeros(REDUCTION_SLOTS, dtype=wp.float64, device=self.device)
+        self.max_nu = wp.zeros(REDUCTION_SLOTS, dtype=self.real, device=self.device)
         self.step_count = wp.zeros(1, dtype=wp.int64, device=self.device)
         self.max_depth = None
         init_launch_settings(self, threads, active_region)
@@ -401,7 +401,7 @@ class TwoPhaseSolver:
         self._static[0].assign(wp.array(np.asarray(d["static"]), dtype=wp.int32, device=self.device))
         for name in self._SCALARS:
             arr = getattr(self, name)
-            arr.assign(wp.array(np.asarray(d[name]), dtype=arr.dtype, device=self.device))
+            arr.assign(wp.array(restored_slots(name, d[name], arr.shape[0]), dtype=arr.dtype, device=self.device))
         if "max_depth" in d:
             if self.max_depth is None:
                 self.track_maxima(0.0)
@@ -503,7 +503,7 @@ class TwoPhaseSolver:
         prm = self.parameters
         r0, r1, c0, c1 = region
         # speed_max is in 1/scaled time: dt [s] = CFL sqrt(L/g) / speed
-        self._phase([(choose_dt, 1, [self.speed_max, self.time_arr, self.target_arr,
+        self._phase([(choose_dt, 1, [self.speed_max, used_slots(self), self.time_arr, self.target_arr,
                                      wp.float64(prm.cfl * self.time_scale), wp.float64(prm.max_dt),
                                      self.dt_arr, self.step_count])])
         stages = RK_STAGES[self.integrator]
@@ -533,7 +533,7 @@ class TwoPhaseSolver:
                 self.dt_arr, self.real(a), self.real(b), self.params,
                 so, self._static[dst], self.speed_max, int(last),
                 self.negative_count, self.negative_mass, self.max_nu, b0, c0, slot])
-                for slot, (b0, b1) in enumerate(bands)])
+                for slot, (b0, b1) in zip(range(0, REDUCTION_SLOTS, SLOT_STRIDE), bands)])
             self._fill_ghosts(dst)
         if self.max_depth is not None:
             self._phase([(k.accumulate_maxima, (b1 - b0, c1 - c0), [
