@@ -28,6 +28,18 @@ def test_bench_kernels_quick_measures_every_configuration(tmp_path):
     assert (tmp_path / "k.csv").read_text().count("\n") == len(rows) + 1
 
 
+def test_bench_breakdown_quick_times_every_kernel_of_a_step(tmp_path):
+    """Per-kernel times of one step (dry Coulomb and the full model, 32^2): every kernel of the
+    stage appears with a positive time, the shares add up to one, and the CSV has every row."""
+    rows = _script("bench_breakdown").main(["--quick", "--csv", str(tmp_path / "b.csv")])
+    for model in ("granular", "full"):
+        mine = [r for r in rows if r["model"] == model]
+        assert {"primitives", "face_x", "face_y", "drain", "update", "choose_dt"} <= {r["kernel"] for r in mine}
+        assert all(r["ms_per_step"] > 0 for r in mine)
+        assert math.isclose(sum(r["share"] for r in mine), 1.0, rel_tol=1e-9)
+    assert (tmp_path / "b.csv").read_text().count("\n") == len(rows) + 1
+
+
 def test_bench_scenes_quick_runs_the_chute_with_the_full_model(tmp_path):
     """The curved chute (full model) for 0.1 s: steps taken, mass conserved to float32 round-off."""
     rows = _script("bench_scenes").main(["--quick", "--scenes", "chute", "--json", str(tmp_path / "s.json")])

@@ -146,3 +146,23 @@ def test_band_runner_orders_segments_and_reports_errors():
     x = [segments([(["p0", "p1"], False), (["f0", "f1"], False), (["g0", "g1"], True), (["c"], False),
                    (["d"], False), (["u0", "u1"], False)])]
     assert x[0] == [[["p0"], ["p1"]], [["f0", "g0"], ["f1", "g1"]], [["c", "d"]], [["u0"], ["u1"]]]
+
+
+def test_graph_regions_grow_rarely_and_always_contain_the_wet_box():
+    """CUDA replays one captured graph per region (`SinglePhaseSolver._graph_region`): the region
+    is kept while it contains the wet box plus halo, and otherwise grows by a quarter of the box
+    (at least 32 cells) on each side, clipped to the grid and quantised. (Any region containing
+    the box computes the same: test_regions_and_bands_change_nothing, the full domain being the
+    largest.)"""
+    terrain = dem.rugged(300, 200, 2.0, amplitude=1.0, base_slope_deg=20.0, seed=3)
+    g = terrain.grid
+    s = SinglePhaseSolver(terrain.z, g.dx, g.dy, options("granular", precision="float32"),
+                          SinglePhaseParameters(), Boundaries())
+    first = s._graph_region((100, 120, 150, 170))
+    assert first == (64, 160, 112, 208)  # 20 cells grown by 32 each side, then to multiples of 16
+    assert s._graph_region((90, 150, 120, 200)) == first  # still inside: the same graph
+    grown = s._graph_region((50, 170, 100, 290))
+    assert grown[0] <= 50 - 30 and grown[1] >= 170 + 30 and grown[2] <= 100 - 47 and grown[3] == 300
+    assert all(v % 16 == 0 or v in (s.ny, s.nx) for v in grown)
+    regions = {s._graph_region((100 - k, 120 + k, 150 - k, 170 + k)) for k in range(0, 100)}
+    assert len(regions) <= 6  # a spreading flow: a handful of graphs, not one per chunk

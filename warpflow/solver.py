@@ -249,7 +249,7 @@ def run_phase(solver, launches, follows: bool = False) -> None:
         solver._program.append(([recorded(solver, *x) for x in launches], follows))
         return
     for x in launches:
-        launch(solver, *x)
+        solver._launch(*x)  # the solver's hook (scripts/bench_breakdown.py times each launch there)
 
 
 def run_step(solver, region) -> None:
@@ -641,6 +641,8 @@ class SinglePhaseSolver:
                     self.time_arr.fill_(float(t_target))
                     return done
                 region = self._quantised(region)
+                if self.device.is_cuda and self.use_graphs:
+                    region = self._graph_region(region)
             if self.device.is_cuda and self.use_graphs:
                 self._replay(region, chunk)
             else:
@@ -648,6 +650,23 @@ class SinglePhaseSolver:
                     run_step(self, region)
                     if self.time >= t_target:
                         break
+
+    def _graph_region(self, needed):
+        """The region whose captured graph the next chunk replays, containing ``needed``: the last
+        one while it still contains it, else ``needed`` grown by a quarter of its extent on every
+        side (at least 32 cells). A larger region computes the same (its extra cells are dry and
+        stay dry, exiting early), and a spreading flow then needs a new graph a few times instead
+        of at almost every chunk (each capture and instantiation costs about as much as running
+        the chunk's launches one by one: Colima's early phase ran slower than the full domain)."""
+        last = getattr(self, "_last_graph_region", None)
+        r0, r1, c0, c1 = needed
+        if last is not None and last[0] <= r0 and r1 <= last[1] and last[2] <= c0 and c1 <= last[3]:
+            return last
+        gr = max(32, (r1 - r0) // 4)
+        gc = max(32, (c1 - c0) // 4)
+        region = self._quantised((max(0, r0 - gr), min(self.ny, r1 + gr), max(0, c0 - gc), min(self.nx, c1 + gc)))
+        self._last_graph_region = region
+        return region
 
     def _quantised(self, region, q: int = 16):
         """Round a region outwards to multiples of q cells (fewer distinct CUDA graphs)."""

@@ -464,6 +464,7 @@ class TwoPhaseSolver:
 
     _phase = SinglePhaseSolver._phase
     _quantised = SinglePhaseSolver._quantised
+    _graph_region = SinglePhaseSolver._graph_region
     _replay = SinglePhaseSolver._replay
     advance = SinglePhaseSolver.advance
 
