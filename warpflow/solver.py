@@ -8,6 +8,7 @@ needs no host round trip and can be captured in a CUDA graph.
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -231,7 +232,7 @@ def launch(solver, kernel, dim, inputs) -> None:
     """``wp.launch`` on the solver's device; on the CPU a `recorded` launch, replayed, or while a
     step is being assembled for the band threads (`run_step`) a one-band phase of it."""
     if not solver.device.is_cpu:
-        solver.wp.launch(kernel, dim=dim, inputs=inputs, device=solver.device)
+        solver.wp.launch(kernel, dim=dim, inputs=inputs, device=solver.device, block_dim=solver.block_dim)
         return
     command = recorded(solver, kernel, dim, inputs)
     if solver._program is not None:
@@ -283,6 +284,9 @@ def init_launch_settings(solver, threads: int, active_region: bool) -> None:
 
         solver._runner = BandRunner(solver.threads - 1)
         weakref.finalize(solver, solver._runner.close)
+    # CUDA threads per block of the step's kernels (Warp's default 256); WARPFLOW_CUDA_BLOCK_DIM
+    # overrides it for scripts/bench_kernels.py sweeps (results do not depend on it)
+    solver.block_dim = int(os.environ.get("WARPFLOW_CUDA_BLOCK_DIM", "256"))
     solver.active_region = bool(active_region)
     solver.region_refresh = 8 if solver.device.is_cpu else 32
     solver.use_graphs = True
