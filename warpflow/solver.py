@@ -20,6 +20,7 @@ MAX_BANDS = 16  # bands of rows, each launched from its own CPU thread (warpflow
 #: 64-byte cache line each. Adjacent slots shared a line that both cores wrote for every cell (the
 #: update's atomic_max of the speed), which cost 35 % of Frank Slide's two-thread step.
 SLOT_STRIDE = 16
+GRAPH_STEPS = 4  # steps per captured CUDA graph (SinglePhaseSolver._replay)
 REDUCTION_SLOTS = MAX_BANDS * SLOT_STRIDE  # length of the reduction arrays (fixed: checkpoints fit any thread count)
 MIN_BAND_CELLS = 1 << 12  # below this many cells per band, threads cost more than they save
 GHOST = 2  # must equal kernels.single_phase.GHOST (checked at construction)
@@ -678,14 +679,28 @@ class SinglePhaseSolver:
         return (r0 // q * q, min(self.ny, -(-r1 // q) * q), c0 // q * q, min(self.nx, -(-c1 // q) * q))
 
     def _replay(self, region, chunk: int):
+        """``chunk`` steps on ``region`` as CUDA graph replays: a graph of GRAPH_STEPS steps
+        replayed chunk // GRAPH_STEPS times, then one of the remainder. Short graphs: capturing one
+        costs a Python launch (about 20 us) per kernel in it plus the instantiation, so a 32-step
+        graph (about 480 launches) of each new region cost about 10 ms, more than Colima's early
+        steps themselves; replaying a short graph several times costs a few microseconds of host
+        time per replay, which the device's work overlaps."""
+        per = min(chunk, GRAPH_STEPS)
+        for _ in range(chunk // per):
+            self.wp.capture_launch(self._graph(region, per))
+        if chunk % per:
+            self.wp.capture_launch(self._graph(region, chunk % per))
+
+    def _graph(self, region, steps: int):
+        """The captured graph of ``steps`` steps on ``region`` (kept for the 64 latest keys)."""
         wp = self.wp
-        key = (region, chunk)
+        key = (region, steps)
         graph = self._graphs.get(key)
         if graph is None:
             with wp.ScopedCapture(device=self.device) as capture:
-                for _ in range(chunk):
+                for _ in range(steps):
                     self._step_launches(region)
             graph = self._graphs[key] = capture.graph
             if len(self._graphs) > 64:
                 self._graphs.pop(next(iter(self._graphs)))
-        wp.capture_launch(graph)
+        return graph

@@ -466,6 +466,7 @@ class TwoPhaseSolver:
     _quantised = SinglePhaseSolver._quantised
     _graph_region = SinglePhaseSolver._graph_region
     _replay = SinglePhaseSolver._replay
+    _graph = SinglePhaseSolver._graph
     advance = SinglePhaseSolver.advance
 
     @property
