@@ -116,6 +116,7 @@ class BatchedSinglePhaseSolver:
         self.max_depth = None
         self.batch_steps = 0  # steps of the batch (each member's own count is step_count)
         init_launch_settings(self, threads, active_region)
+        self._program_cache = None  # _step_launches counts the batch steps: assemble each step
         if self.device.is_cuda:  # graph capture needs every module loaded beforehand
             from .kernels import clock
 

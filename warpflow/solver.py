@@ -256,19 +256,36 @@ def run_phase(solver, launches, follows: bool = False) -> None:
 
 def run_step(solver, region) -> None:
     """One step of ``solver`` (its ``_step_launches``) on the CPU: with band threads, its phases
-    are assembled first and run by the `BandRunner` with a barrier between dependent phases."""
+    are assembled into a program and run by the `BandRunner` with a barrier between dependent
+    phases. The program of a region is kept and run again (assembling it is about 160 us of
+    Python, 3-5 % of a Frank Slide step): every launch argument is an array or struct the solver
+    keeps, or a number fixed by its frozen parameters; the key holds what may be replaced (the
+    hazard-maxima arrays, the parameters)."""
     runner = solver._runner
     if runner is None:
         solver._step_launches(region)
         return
     from .bands import segments
 
+    key = None
+    if solver._program_cache is not None:
+        parameters = solver.parameters
+        key = (region, id(solver.max_depth), parameters if not isinstance(parameters, list) else tuple(parameters))
+        program = solver._program_cache.get(key)
+        if program is not None:
+            runner.run(program)
+            return
     solver._program = phases = []
     try:
         solver._step_launches(region)
     finally:
         solver._program = None
-    runner.run(segments(phases))
+    program = segments(phases)
+    if key is not None:
+        if len(solver._program_cache) >= 16:
+            solver._program_cache.pop(next(iter(solver._program_cache)))
+        solver._program_cache[key] = program
+    runner.run(program)
 
 
 def init_launch_settings(solver, threads: int, active_region: bool) -> None:
@@ -278,6 +295,7 @@ def init_launch_settings(solver, threads: int, active_region: bool) -> None:
     solver.threads = max(1, int(threads)) if solver.device.is_cpu else 1
     solver._runner = None
     solver._program = None  # the phases of the step being assembled (run_step)
+    solver._program_cache = {}  # assembled programs by region (run_step); None: assemble every step
     if solver.threads > 1:
         import weakref
 
