@@ -224,6 +224,9 @@ def plot(rows, path):
         label = f"{key[0]} {key[1]} {key[2]}" + (f" x{key[3]}" if not str(key[0]).startswith("cuda") else "")
         chart.line(x, y, color=colours[k % len(colours)], width=2.0, label=label)
         chart.scatter(x, y, color=colours[k % len(colours)], size=6)
+    legend = chart.legend  # bottom right: the large grids' points stay visible at the top right
+    legend.SetHorizontalAlignment(legend.RIGHT)
+    legend.SetVerticalAlignment(legend.BOTTOM)
     plotter = pv.Plotter(off_screen=True, window_size=(1000, 650))
     plotter.add_chart(chart)
     plotter.screenshot(path)
