@@ -292,7 +292,7 @@ def init_launch_settings(solver, threads: int, active_region: bool) -> None:
     """How a solver launches (shared by SinglePhaseSolver, TwoPhaseSolver and BatchedSolver):
     CPU band threads for row bands (Warp releases the GIL during a CPU launch; warpflow.bands),
     the active region and how often it is recomputed, and the CUDA graphs of replayed steps."""
-    solver.threads = max(1, int(threads)) if solver.device.is_cpu else 1
+    solver.threads = min(MAX_BANDS, max(1, int(threads))) if solver.device.is_cpu else 1
     solver._runner = None
     solver._program = None  # the phases of the step being assembled (run_step)
     solver._program_cache = {}  # assembled programs by region (run_step); None: assemble every step
