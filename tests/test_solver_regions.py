@@ -166,3 +166,33 @@ def test_graph_regions_grow_rarely_and_always_contain_the_wet_box():
     assert all(v % 16 == 0 or v in (s.ny, s.nx) for v in grown)
     regions = {s._graph_region((100 - k, 120 + k, 150 - k, 170 + k)) for k in range(0, 100)}
     assert len(regions) <= 6  # a spreading flow: a handful of graphs, not one per chunk
+
+
+def test_graph_replays_in_short_graphs_equal_stepping():
+    """`SinglePhaseSolver._replay` (the CUDA path: a chunk as GRAPH_STEPS-step graph replays plus
+    one graph of the remainder), run here on Warp's CPU graph capture: 7 chunks of 9 steps give
+    the bitwise same state, time and step count as 63 steps launched one by one."""
+    terrain = dem.rugged(64, 48, 2.0, amplitude=1.0, base_slope_deg=20.0, seed=3)
+    g = terrain.grid
+
+    def make():
+        s = SinglePhaseSolver(terrain.z, g.dx, g.dy, options("granular", precision="float64"),
+                              SinglePhaseParameters(basal_friction_deg=15.0, cfl=0.2, dry_depth=1e-4,
+                                                    desingularisation_depth=1e-3),
+                              Boundaries(False, False, False, False))
+        s.set_state(dem.paraboloid_cap(g, g.x0 + 40.0, g.y0 + 48.0, 12.0, 12.0, 3.0))
+        s.target_arr.fill_(1e30)
+        return s
+
+    replayed, stepped = make(), make()
+    for _ in range(7):
+        replayed._replay(replayed.full_region(), 9)
+    for _ in range(63):
+        stepped._step_launches(stepped.full_region())
+    assert warpflow.solver.GRAPH_STEPS < 9 and 9 % warpflow.solver.GRAPH_STEPS  # both graph kinds were used
+    assert {key[1] for key in replayed._graphs} == {warpflow.solver.GRAPH_STEPS, 9 % warpflow.solver.GRAPH_STEPS}
+    assert replayed.steps == stepped.steps == 63
+    assert replayed.time == stepped.time
+    assert np.array_equal(replayed.depth(), stepped.depth())
+    for a, b in zip(replayed.velocity(), stepped.velocity()):
+        assert np.array_equal(a, b)
