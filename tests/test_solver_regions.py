@@ -196,3 +196,22 @@ def test_graph_replays_in_short_graphs_equal_stepping():
     assert np.array_equal(replayed.depth(), stepped.depth())
     for a, b in zip(replayed.velocity(), stepped.velocity()):
         assert np.array_equal(a, b)
+
+
+def test_checkpoint_of_a_banded_run_restores_into_one_thread(monkeypatch):
+    """A checkpoint written by a two-band run (its speed in slot SLOT_STRIDE) restored into a
+    one-thread solver (whose clock reads slot 0 only): the reduction slots are folded into slot 0,
+    so the next steps take the same dt and give the bitwise same state as the banded run."""
+    monkeypatch.setattr(warpflow.solver, "MIN_BAND_CELLS", 64)
+    banded = _granular_run(False, 2)
+    saved = banded.checkpoint()
+    assert saved["speed_max"][warpflow.solver.SLOT_STRIDE] > 0  # the second band's slot is in use
+    single = _granular_run(False, 1)
+    single.restore(saved)
+    for s in (banded, single):
+        for _ in range(20):
+            s.step(1e30)
+    assert single.time == banded.time
+    assert np.array_equal(single.depth(), banded.depth())
+    for a, b in zip(single.velocity(), banded.velocity()):
+        assert np.array_equal(a, b)
