@@ -215,3 +215,32 @@ def test_checkpoint_of_a_banded_run_restores_into_one_thread(monkeypatch):
     assert np.array_equal(single.depth(), banded.depth())
     for a, b in zip(single.velocity(), banded.velocity()):
         assert np.array_equal(a, b)
+
+
+def test_band_runner_defers_an_interrupt_to_the_end_of_the_step():
+    """Ctrl-C (SIGINT) in the middle of a step's program: every band still runs every segment
+    (the threads meet at every barrier), KeyboardInterrupt arrives when `run` returns, and the
+    runner works normally afterwards (no meeting left half-done)."""
+    import signal
+
+    from warpflow.bands import BandRunner
+
+    import os
+
+    class Interrupt(_Recorder):  # a Ctrl-C arriving while a worker band runs
+        def launch(self):
+            super().launch()
+            os.kill(os.getpid(), signal.SIGINT)
+
+    log = []
+    runner = BandRunner(1)
+    program = [[[_Recorder(log, (0, 0))], [_Recorder(log, (0, 1))]],
+               [[_Recorder(log, (1, 0))], [Interrupt(log, (1, 1))]],
+               [[_Recorder(log, (2, 0))], [_Recorder(log, (2, 1))]]]
+    with pytest.raises(KeyboardInterrupt):
+        runner.run(program)
+    assert sorted(log) == [(s, b) for s in range(3) for b in range(2)]
+    log.clear()
+    runner.run([[[_Recorder(log, "a")], [_Recorder(log, "b")]], [[_Recorder(log, "c")], [_Recorder(log, "d")]]])
+    assert sorted(log) == ["a", "b", "c", "d"]
+    runner.close()

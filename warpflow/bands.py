@@ -16,6 +16,7 @@ its own reduction slot), see `warpflow.solver.SinglePhaseSolver._bands`.
 from __future__ import annotations
 
 import ctypes
+import signal
 import threading
 
 __all__ = ["BandRunner"]
@@ -37,6 +38,13 @@ class _PthreadBarrier:
 
     def close(self):
         self._destroy(self._buffer)
+
+
+#: Signals held back while a step's program runs: a KeyboardInterrupt raised between two
+#: barriers would leave the workers waiting at a meeting the caller never reaches, and the next
+#: step would hang; held back, each is raised again (to the handler of the moment) once the
+#: step is complete, a few milliseconds later.
+_DEFERRED = (signal.SIGINT, signal.SIGTERM)
 
 
 def _barrier(parties: int):
@@ -99,19 +107,30 @@ class BandRunner:
                 self._run_band(segment, 0)
             return
         wait = self._barrier.wait
-        self._program = program
-        error = None
-        wait()
-        for s, segment in enumerate(program):
-            if s:
-                wait()
-            if error is None:
-                try:
-                    self._run_band(segment, 0)
-                except BaseException as e:  # meet the workers to the end before raising
-                    error = e
-        wait()
-        self._program = None
+        held: list[int] = []
+        previous = {}
+        if threading.current_thread() is threading.main_thread():  # where Python runs handlers
+            previous = {signum: signal.signal(signum, lambda number, frame: held.append(number))
+                        for signum in _DEFERRED if signal.getsignal(signum) is not None}  # None: not Python's
+        try:
+            self._program = program
+            error = None
+            wait()
+            for s, segment in enumerate(program):
+                if s:
+                    wait()
+                if error is None:
+                    try:
+                        self._run_band(segment, 0)
+                    except BaseException as e:  # meet the workers to the end before raising
+                        error = e
+            wait()
+            self._program = None
+        finally:
+            for signum, handler in previous.items():
+                signal.signal(signum, handler)
+            for signum in held:  # handled now, after the last meeting, as if it came now
+                signal.raise_signal(signum)
         if error is None and self._errors:
             error = self._errors[0]
         self._errors.clear()
