@@ -1,4 +1,6 @@
-"""Slope limiters for the piecewise-linear reconstruction (MODEL.md §5.2).
+"""Slope limiters for the piecewise-linear reconstruction (MODEL.md §5.2), and the two small
+rules both kernels (single_phase, two_phase) share: the limited metric gradient and the
+obstructed-face test.
 
 Every limiter has one signature, ``limited_difference(backward, forward) -> real``: it takes the
 backward and forward differences of a cell value and returns the limited difference across the
@@ -80,3 +82,19 @@ def make_metric_gradient(real, module=None):
         return centred
 
     return metric_gradient
+
+
+def make_obstructed(real, module=None):
+    """Return the ``@wp.func`` obstructed(h_inner, bed_inner, d_own, d_other, h_other, dry_depth)
+    for floating type ``real``: a face out of the cell's reach because of what lies beyond it
+    (BUG-10): zero inner depth, and either the dry neighbour's surface stood above the cell's
+    water at the face (the clip raised the effective bed above the face bed) or the dry
+    neighbour's bed stands above the face bed. A face that the cell's own reconstruction left dry
+    (the tip of a front) is not obstructed."""
+
+    @wp.func(module=module)
+    def obstructed(h_inner: real, bed_inner: real, d_own: real, d_other: real, h_other: real,
+                   dry_depth: real) -> bool:
+        return h_inner == real(0.0) and (bed_inner > d_own or (h_other <= dry_depth and d_other < real(0.0)))
+
+    return obstructed

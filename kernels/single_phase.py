@@ -52,7 +52,7 @@ from dataclasses import dataclass
 
 import warp as wp
 
-from .limiters import make_limiter, make_metric_gradient
+from .limiters import make_limiter, make_metric_gradient, make_obstructed
 
 GHOST = 2
 FACE_COMPONENTS = 9
@@ -111,6 +111,7 @@ def _build(opt: SinglePhaseOptions):
     wp.get_module(module).options["enable_backward"] = False
     limited = make_limiter(real, opt.limiter, opt.theta, module=module)
     metric_gradient = make_metric_gradient(real, module=module)  # conservative pressure's grad c (EXT-2)
+    obstructed = make_obstructed(real, module=module)  # blocked faces of the update (BUG-10)
     vec4 = wp.types.vector(length=4, dtype=real)
 
     class Params:
@@ -758,15 +759,6 @@ def _build(opt: SinglePhaseOptions):
         theta[j + G, i + G] = factor
 
     @wp.func(module=module)
-    def obstructed(h_inner: real, bed_inner: real, d_own: real, d_other: real, h_other: real, p: Params) -> bool:
-        """A face out of the cell's reach because of what lies beyond it (BUG-10): zero inner
-        depth, and either the dry neighbour's surface stood above the cell's water at the face
-        (the clip raised the effective bed above the face bed) or the dry neighbour's bed stands
-        above the face bed. A face that the cell's own reconstruction left dry (the tip of a
-        front) is not obstructed."""
-        return h_inner == real(0.0) and (bed_inner > d_own or (h_other <= p.dry_depth and d_other < real(0.0)))
-
-    @wp.func(module=module)
     def drain_share(mass_flux: real, theta_minus_side: real, theta_plus_side: real) -> real:
         """Draining factor of a face: that of the cell its mass flux leaves.  With no mass
         crossing (walls: exactly zero) neither cell pays; the smaller factor is taken, which
@@ -1017,10 +1009,10 @@ def _build(opt: SinglePhaseOptions):
             # (obstructed: not a face that the cell's own reconstruction left dry, as at the tip of
             # a front under a compressive limiter, where the rule stopped the Mangeney front:
             # L1 29x the paper's with MC; docs/ACCURACY.md, fourth session)
-            blocked_e = obstructed(east, fx[5, jj, ii + 1], d_east[j, i], d_west[j, i + 1], q_in[j, i + 1] / jc[j, i + 1], p)
-            blocked_w = obstructed(west, fx[7, jj, ii], d_west[j, i], d_east[j, i - 1], q_in[j, i - 1] / jc[j, i - 1], p)
-            blocked_n = obstructed(north, fy[5, jj + 1, ii], d_north[j, i], d_south[j + 1, i], q_in[j + 1, i] / jc[j + 1, i], p)
-            blocked_s = obstructed(south, fy[7, jj, ii], d_south[j, i], d_north[j - 1, i], q_in[j - 1, i] / jc[j - 1, i], p)
+            blocked_e = obstructed(east, fx[5, jj, ii + 1], d_east[j, i], d_west[j, i + 1], q_in[j, i + 1] / jc[j, i + 1], p.dry_depth)
+            blocked_w = obstructed(west, fx[7, jj, ii], d_west[j, i], d_east[j, i - 1], q_in[j, i - 1] / jc[j, i - 1], p.dry_depth)
+            blocked_n = obstructed(north, fy[5, jj + 1, ii], d_north[j, i], d_south[j + 1, i], q_in[j + 1, i] / jc[j + 1, i], p.dry_depth)
+            blocked_s = obstructed(south, fy[7, jj, ii], d_south[j, i], d_north[j - 1, i], q_in[j - 1, i] / jc[j - 1, i], p.dry_depth)
             if (mx_new > real(0.0) and blocked_e) or (mx_new < real(0.0) and blocked_w):
                 mx_new = real(0.0)
             if (my_new > real(0.0) and blocked_n) or (my_new < real(0.0) and blocked_s):

@@ -55,7 +55,7 @@ from dataclasses import dataclass
 
 import warp as wp
 
-from .limiters import make_limiter, make_metric_gradient
+from .limiters import make_limiter, make_metric_gradient, make_obstructed
 
 GHOST = 2
 NCELL = 15  # components of a cell's primitives (vecC, the C_* indices of _build)
@@ -154,6 +154,7 @@ def _build(opt: TwoPhaseOptions):
     wp.get_module(module).options["enable_backward"] = False
     limited = make_limiter(real, opt.limiter, opt.theta, module=module)
     metric_gradient = make_metric_gradient(real, module=module)  # conservative pressure's grad c (EXT-2)
+    obstructed = make_obstructed(real, module=module)  # blocked faces of the update (BUG-10)
 
     # ----------------------------------------------------------- component indices
     fields = state_fields(opt)
@@ -1151,14 +1152,6 @@ def _build(opt: TwoPhaseOptions):
         return m
 
     @wp.func(module=module)
-    def obstructed(h_inner: real, bed_inner: real, d_own: real, d_other: real, h_other: real, p: Params) -> bool:
-        """A face out of the cell's reach because of what lies beyond it (single_phase.obstructed,
-        BUG-10): zero inner depth, and the dry neighbour's surface stood above the cell's water at
-        the face or its bed stands above the face bed; not a face the cell's own reconstruction
-        left dry (the tip of a front)."""
-        return h_inner == real(0.0) and (bed_inner > d_own or (h_other <= p.dry_depth and d_other < real(0.0)))
-
-    @wp.func(module=module)
     def capped_momentum(q: real, mx: real, my: real, zx: real, zy: real, bound: real):
         """The momentum (mx, my) of mass q scaled down to the speed ``bound`` if it is faster."""
         mz = zx * mx + zy * my
@@ -1464,10 +1457,10 @@ def _build(opt: TwoPhaseOptions):
                 # (obstructed: not a face the cell's own reconstruction left dry, the tip of a
                 # front under a compressive limiter: the chute's MC run lost half its volume's
                 # front; docs/ACCURACY.md, fourth session)
-                blocked_e = obstructed(east, fx[K_BL, jj, ii + 1], d_east[j, i], d_west[j, i + 1], prim[P_H, j, i + 1], p)
-                blocked_w = obstructed(west, fx[K_BR, jj, ii], d_west[j, i], d_east[j, i - 1], prim[P_H, j, i - 1], p)
-                blocked_n = obstructed(north, fy[K_BL, jj + 1, ii], d_north[j, i], d_south[j + 1, i], prim[P_H, j + 1, i], p)
-                blocked_s = obstructed(south, fy[K_BR, jj, ii], d_south[j, i], d_north[j - 1, i], prim[P_H, j - 1, i], p)
+                blocked_e = obstructed(east, fx[K_BL, jj, ii + 1], d_east[j, i], d_west[j, i + 1], prim[P_H, j, i + 1], p.dry_depth)
+                blocked_w = obstructed(west, fx[K_BR, jj, ii], d_west[j, i], d_east[j, i - 1], prim[P_H, j, i - 1], p.dry_depth)
+                blocked_n = obstructed(north, fy[K_BL, jj + 1, ii], d_north[j, i], d_south[j + 1, i], prim[P_H, j + 1, i], p.dry_depth)
+                blocked_s = obstructed(south, fy[K_BR, jj, ii], d_south[j, i], d_north[j - 1, i], prim[P_H, j - 1, i], p.dry_depth)
                 msx_new = blocked_component(msx_new, blocked_e, blocked_w)
                 mfx_new = blocked_component(mfx_new, blocked_e, blocked_w)
                 msy_new = blocked_component(msy_new, blocked_n, blocked_s)

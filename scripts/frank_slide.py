@@ -34,7 +34,8 @@ DEFAULT_DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 DEFAULT_ANGLES = (10.0, 12.0, 15.0, 20.0, 25.0)
 END_TIME, QUICK_END_TIME = 100.0, 2.0  # s
 TOPOGRAPHY, PILE = "Frankslide_topography.asc", "Frankslide_pile.asc"
-NUMERICS = ("numerics.cfl=0.2", "numerics.dry_tolerance=0.001")
+DRY_TOLERANCE = "numerics.dry_tolerance=0.001"
+NUMERICS = ("numerics.cfl=0.2", DRY_TOLERANCE)
 
 
 def data_files(data: Path) -> tuple[Path, Path]:
@@ -60,7 +61,7 @@ def frank_scene(topography: Path, pile: Path, angle: float, end_time: float, pre
     from warpflow.presets import preset_overrides
     from warpflow.quick_scene import scene_from_dem
 
-    numerics = list(NUMERICS) if accuracy is None else [*preset_overrides(accuracy), NUMERICS[1]]
+    numerics = list(NUMERICS) if accuracy is None else [*preset_overrides(accuracy), DRY_TOLERANCE]
     return scene_from_dem(topography, pile, "granular", [
         *numerics, f"physics.basal_friction_angle={angle}", f"run.end_time={end_time}",
         f"numerics.precision={precision}", "output.snapshots=false", "run.progress=never",

@@ -177,7 +177,7 @@ def init_cell_arrays(solver, shape) -> None:
 
 def used_slots(solver) -> int:
     """How many reduction slots the clock scans: band k writes slot k SLOT_STRIDE."""
-    return (min(solver.threads, MAX_BANDS) - 1) * SLOT_STRIDE + 1
+    return (solver.threads - 1) * SLOT_STRIDE + 1  # threads <= MAX_BANDS (init_launch_settings)
 
 
 #: how a reduction array's slots combine (the others are per-element arrays, restored as saved)
@@ -202,8 +202,8 @@ def _argument_key(value):
     keeps them for its lifetime), the value for numbers."""
     if isinstance(value, (bool, int, float, np.generic)):
         return (type(value), value)
-    scalar = getattr(value, "_type_", None) is not None and not hasattr(value, "ptr") and hasattr(value, "value")
-    if scalar:  # a Warp scalar (wp.float32(0.5)): made afresh at each call, identified by its value
+    if hasattr(value, "value") and not hasattr(value, "ptr"):
+        # a Warp scalar (wp.float32(0.5)): made afresh at each call, identified by its value
         return (type(value), value.value)
     return id(value)
 
@@ -269,8 +269,7 @@ def run_step(solver, region) -> None:
 
     key = None
     if solver._program_cache is not None:
-        parameters = solver.parameters
-        key = (region, id(solver.max_depth), parameters if not isinstance(parameters, list) else tuple(parameters))
+        key = (region, id(solver.max_depth), solver.parameters)  # frozen: hashed by value
         program = solver._program_cache.get(key)
         if program is not None:
             runner.run(program)
@@ -310,6 +309,7 @@ def init_launch_settings(solver, threads: int, active_region: bool) -> None:
     solver.region_refresh = 8 if solver.device.is_cpu else 32
     solver.use_graphs = True
     solver._graphs = {}
+    solver._graph_region_now = None  # the region of the graphs being replayed (_graph_region)
     solver._commands = {}  # recorded CPU launches (`recorded`)
 
 
@@ -681,14 +681,14 @@ class SinglePhaseSolver:
         stay dry, exiting early), and a spreading flow then needs a new graph a few times instead
         of at almost every chunk (each capture and instantiation costs about as much as running
         the chunk's launches one by one: Colima's early phase ran slower than the full domain)."""
-        last = getattr(self, "_last_graph_region", None)
+        last = self._graph_region_now
         r0, r1, c0, c1 = needed
         if last is not None and last[0] <= r0 and r1 <= last[1] and last[2] <= c0 and c1 <= last[3]:
             return last
         gr = max(32, (r1 - r0) // 4)
         gc = max(32, (c1 - c0) // 4)
         region = self._quantised((max(0, r0 - gr), min(self.ny, r1 + gr), max(0, c0 - gc), min(self.nx, c1 + gc)))
-        self._last_graph_region = region
+        self._graph_region_now = region
         return region
 
     def _quantised(self, region, q: int = 16):

@@ -461,7 +461,6 @@ class TwoPhaseSolver:
     full_region = SinglePhaseSolver.full_region
     _launch = SinglePhaseSolver._launch
     _bands = SinglePhaseSolver._bands
-
     _phase = SinglePhaseSolver._phase
     _quantised = SinglePhaseSolver._quantised
     _graph_region = SinglePhaseSolver._graph_region
