@@ -16,7 +16,8 @@ from conftest import options
 STEPS = 60
 
 
-def _granular_run(active_region: bool, threads: int):
+def _granular_pile(active_region: bool = False, threads: int = 1):
+    """A granular pile released on rugged terrain (open sides, float64), not yet stepped."""
     terrain = dem.rugged(64, 48, 2.0, amplitude=1.0, base_slope_deg=20.0, seed=3)
     g = terrain.grid
     s = SinglePhaseSolver(terrain.z, g.dx, g.dy, options("granular", precision="float64"),
@@ -24,11 +25,23 @@ def _granular_run(active_region: bool, threads: int):
                                                 desingularisation_depth=1e-3),
                           Boundaries(False, False, False, False), threads=threads,
                           active_region=active_region)
-    pile = dem.paraboloid_cap(g, g.x0 + 40.0, g.y0 + 48.0, 12.0, 12.0, 3.0)
-    s.set_state(pile)
+    s.set_state(dem.paraboloid_cap(g, g.x0 + 40.0, g.y0 + 48.0, 12.0, 12.0, 3.0))
+    return s
+
+
+def _granular_run(active_region: bool, threads: int):
+    s = _granular_pile(active_region, threads)
     for _ in range(STEPS):
         s.step(1e30)
     return s
+
+
+def _assert_same_flow(a, b):
+    """Bitwise the same time, depth and velocity."""
+    assert a.time == b.time
+    assert np.array_equal(a.depth(), b.depth())
+    for va, vb in zip(a.velocity(), b.velocity()):
+        assert np.array_equal(va, vb)
 
 
 @pytest.mark.parametrize("active_region, threads", [(True, 1), (False, 2), (True, 2), (True, 3)])
@@ -41,10 +54,7 @@ def test_regions_and_bands_change_nothing(monkeypatch, active_region, threads):
     monkeypatch.setattr(warpflow.solver, "MIN_BAND_CELLS", 64)  # bands even on this small grid
     other = _granular_run(active_region, threads)
     assert len(other._bands(0, other.ny, 0, other.nx)) == threads
-    assert other.time == reference.time
-    assert np.array_equal(other.depth(), reference.depth())
-    for a, b in zip(other.velocity(), reference.velocity()):
-        assert np.array_equal(a, b)
+    _assert_same_flow(other, reference)
     # the flow covered only part of the grid, so the active region really was smaller
     assert (reference.depth() > 0).mean() < 0.8
 
@@ -172,19 +182,9 @@ def test_graph_replays_in_short_graphs_equal_stepping():
     """`SinglePhaseSolver._replay` (the CUDA path: a chunk as GRAPH_STEPS-step graph replays plus
     one graph of the remainder), run here on Warp's CPU graph capture: 7 chunks of 9 steps give
     the bitwise same state, time and step count as 63 steps launched one by one."""
-    terrain = dem.rugged(64, 48, 2.0, amplitude=1.0, base_slope_deg=20.0, seed=3)
-    g = terrain.grid
-
-    def make():
-        s = SinglePhaseSolver(terrain.z, g.dx, g.dy, options("granular", precision="float64"),
-                              SinglePhaseParameters(basal_friction_deg=15.0, cfl=0.2, dry_depth=1e-4,
-                                                    desingularisation_depth=1e-3),
-                              Boundaries(False, False, False, False))
-        s.set_state(dem.paraboloid_cap(g, g.x0 + 40.0, g.y0 + 48.0, 12.0, 12.0, 3.0))
+    replayed, stepped = _granular_pile(), _granular_pile()
+    for s in (replayed, stepped):
         s.target_arr.fill_(1e30)
-        return s
-
-    replayed, stepped = make(), make()
     for _ in range(7):
         replayed._replay(replayed.full_region(), 9)
     for _ in range(63):
@@ -192,10 +192,7 @@ def test_graph_replays_in_short_graphs_equal_stepping():
     assert warpflow.solver.GRAPH_STEPS < 9 and 9 % warpflow.solver.GRAPH_STEPS  # both graph kinds were used
     assert {key[1] for key in replayed._graphs} == {warpflow.solver.GRAPH_STEPS, 9 % warpflow.solver.GRAPH_STEPS}
     assert replayed.steps == stepped.steps == 63
-    assert replayed.time == stepped.time
-    assert np.array_equal(replayed.depth(), stepped.depth())
-    for a, b in zip(replayed.velocity(), stepped.velocity()):
-        assert np.array_equal(a, b)
+    _assert_same_flow(replayed, stepped)
 
 
 def test_checkpoint_of_a_banded_run_restores_into_one_thread(monkeypatch):
@@ -206,15 +203,12 @@ def test_checkpoint_of_a_banded_run_restores_into_one_thread(monkeypatch):
     banded = _granular_run(False, 2)
     saved = banded.checkpoint()
     assert saved["speed_max"][warpflow.solver.SLOT_STRIDE] > 0  # the second band's slot is in use
-    single = _granular_run(False, 1)
+    single = _granular_pile()
     single.restore(saved)
     for s in (banded, single):
         for _ in range(20):
             s.step(1e30)
-    assert single.time == banded.time
-    assert np.array_equal(single.depth(), banded.depth())
-    for a, b in zip(single.velocity(), banded.velocity()):
-        assert np.array_equal(a, b)
+    _assert_same_flow(single, banded)
 
 
 def test_band_runner_defers_an_interrupt_to_the_end_of_the_step():
