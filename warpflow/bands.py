@@ -79,6 +79,20 @@ class BandRunner:
             for command in segment[band]:
                 command.launch()
 
+    def _take_part(self, program, band: int):
+        """Band ``band``'s launches of every segment, meeting the others between segments; after
+        an error the band stops launching but keeps meeting them to the end. Returns the error."""
+        error = None
+        for s, segment in enumerate(program):
+            if s:
+                self._barrier.wait()
+            if error is None:
+                try:
+                    self._run_band(segment, band)
+                except BaseException as e:
+                    error = e
+        return error
+
     def _work(self, band: int):
         wait = self._barrier.wait
         while True:
@@ -86,16 +100,9 @@ class BandRunner:
             program = self._program
             if program is None:
                 return
-            failed = False
-            for s, segment in enumerate(program):
-                if s:
-                    wait()
-                if not failed:
-                    try:
-                        self._run_band(segment, band)
-                    except BaseException as error:  # keep meeting the others; the caller raises it
-                        self._errors.append(error)
-                        failed = True
+            error = self._take_part(program, band)
+            if error is not None:  # the caller raises it
+                self._errors.append(error)
             wait()  # done
 
     def run(self, program) -> None:
@@ -114,16 +121,8 @@ class BandRunner:
                         for signum in _DEFERRED if signal.getsignal(signum) is not None}  # None: not Python's
         try:
             self._program = program
-            error = None
             wait()
-            for s, segment in enumerate(program):
-                if s:
-                    wait()
-                if error is None:
-                    try:
-                        self._run_band(segment, 0)
-                    except BaseException as e:  # meet the workers to the end before raising
-                        error = e
+            error = self._take_part(program, 0)
             wait()
             self._program = None
         finally:
