@@ -1124,11 +1124,13 @@ def _build(opt: SinglePhaseOptions):
     def fill_ghosts_x(
         q: wp.array2d(dtype=real), mx: wp.array2d(dtype=real), my: wp.array2d(dtype=real),
         static_flags: wp.array2d(dtype=wp.int32), zx: wp.array2d(dtype=real), zy: wp.array2d(dtype=real),
-        nx: int, wall_west: int, wall_east: int,
+        nx: int, wall_west: int, wall_east: int, row0: int,
     ):
-        """West/east ghost columns: "open" = zero-gradient in (h, v) with the normal velocity
-        clipped to point out of the domain (outflow only), or mirrored walls."""
+        """West/east ghost columns of padded rows from ``row0``: "open" = zero-gradient in (h, v)
+        with the normal velocity clipped to point out of the domain (outflow only), or mirrored
+        walls."""
         j, k = wp.tid()  # k in [0, 2G): first G are west, next G east
+        j += row0
         side = k / G
         layer = k - side * G  # 0 = next to the interior
         wall = wall_west
@@ -1162,14 +1164,15 @@ def _build(opt: SinglePhaseOptions):
     def fill_ghosts_y(
         q: wp.array2d(dtype=real), mx: wp.array2d(dtype=real), my: wp.array2d(dtype=real),
         static_flags: wp.array2d(dtype=wp.int32), zx: wp.array2d(dtype=real), zy: wp.array2d(dtype=real),
-        ny: int, wall_south: int, wall_north: int,
+        ny: int, wall_south: int, wall_north: int, k0: int,
     ):
-        """South/north ghost rows (whole padded width, so corners are filled too); batched: of
-        every member, each ``ny + 2 G`` rows."""
+        """South/north ghost rows (whole padded width, so corners are filled too), layers from
+        ``k0`` (0..G-1 south, G..2G-1 north); batched: of every member, each ``ny + 2 G`` rows."""
         if wp.static(batched):
             member, k, i = wp.tid()
         else:
             k, i = wp.tid()
+        k += k0
         side = k / G
         layer = k - side * G
         wall = wall_south

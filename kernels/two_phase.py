@@ -1664,13 +1664,14 @@ def _build(opt: TwoPhaseOptions):
     @wp.kernel(module=module)
     def fill_ghosts_x(state: wp.array3d(dtype=real), static_flags: wp.array2d(dtype=wp.int32),
                       zx: wp.array2d(dtype=real), zy: wp.array2d(dtype=real), rise: wp.array2d(dtype=real),
-                      nx: int, wall_west: int, wall_east: int):
+                      nx: int, wall_west: int, wall_east: int, row0: int):
         """West/east ghost columns: zero-gradient in the primitives ("open") or mirrored walls.
 
         A wall mirrors the free surface w = zc + c h, not the depth (``rise`` = ghost bed minus
         mirror-cell bed), so a lake at rest against a wall on a slope stays at rest; velocities
         are mirrored, fractions, e and Z copied."""
         j, k = wp.tid()
+        j += row0  # padded rows from row0
         side = k / G
         layer = k - side * G
         wall = wall_west
@@ -1706,9 +1707,11 @@ def _build(opt: TwoPhaseOptions):
     @wp.kernel(module=module)
     def fill_ghosts_y(state: wp.array3d(dtype=real), static_flags: wp.array2d(dtype=wp.int32),
                       zx: wp.array2d(dtype=real), zy: wp.array2d(dtype=real), rise: wp.array2d(dtype=real),
-                      ny: int, wall_south: int, wall_north: int):
-        """South/north ghost rows (whole padded width, so corners are filled too)."""
+                      ny: int, wall_south: int, wall_north: int, k0: int):
+        """South/north ghost rows (whole padded width, so corners are filled too), layers from
+        ``k0`` (0..G-1 south, G..2G-1 north)."""
         k, i = wp.tid()
+        k += k0
         side = k / G
         layer = k - side * G
         wall = wall_south

@@ -101,6 +101,74 @@ def test_two_phase_bands_change_nothing(monkeypatch, active_region, threads):
             np.testing.assert_array_equal(a[k], b[k], err_msg=k)
 
 
+class _InOrder:
+    """A stand-in `BandRunner` that runs the bands of each segment one after another in
+    ``order``, on the calling thread, after filling the scratch arrays (primitives, faces,
+    draining factors) with NaN in the four rows either side of each shared band edge: a band
+    that read there, within a segment, anything it did not write itself in that segment reads
+    NaN in one of the orders, and the NaN spreads into the state (with threads it would be a race
+    that rarely shows)."""
+
+    def __init__(self, solver, order):
+        self.solver, self.order = solver, order
+
+    def _poison(self):
+        from warpflow.solver import GHOST
+
+        s = self.solver
+        edges = [b0 for b0, _ in s._bands(0, s.ny, 0, s.nx)[1:]]
+        prim = list(s.primitives.values()) if hasattr(s, "primitives") else [s.prim]
+        for arrays, offset in ((prim + [s.theta], GHOST), ([s.faces_x, s.faces_y], 0)):
+            for a in arrays:
+                v = a.numpy()  # a view of the CPU array
+                for edge in edges:
+                    v[..., edge - 4 + offset:edge + 4 + offset, :] = 1e30
+
+    def run(self, program):
+        for segment in program:
+            if len(segment) > 1:
+                self._poison()
+            for band in self.order:
+                for command in segment[band] if band < len(segment) else ():
+                    command.launch()
+
+
+@pytest.mark.parametrize("order", [(0, 1), (1, 0), (2, 1, 0), (1, 0, 2)])
+def test_bands_read_only_their_own_writes_within_a_segment(monkeypatch, order):
+    """Each band computes the faces and draining factors of its rows plus one row beyond each
+    shared edge (`halo_rows`) and fills its own ghost cells (`ghost_phases`), so a stage is one
+    segment without meetings: with the bands of each segment run one after the other, in either
+    order, the granular pile and the full two-phase mixture come out bitwise the same as on one
+    band."""
+    reference = _granular_run(False, 1)
+    mixture = _mixture_run(False, 1)
+    monkeypatch.setattr(warpflow.solver, "MIN_BAND_CELLS", 64)
+    threads = len(order)
+    s = _granular_pile(False, threads)
+    s._runner = _InOrder(s, order)
+    for _ in range(STEPS):
+        s.step(1e30)
+    assert len(s._bands(0, s.ny, 0, s.nx)) == threads
+    _assert_same_flow(s, reference)
+
+    from warpflow.two_phase_solver import TwoPhaseSolver
+
+    steps = []
+    real_init = TwoPhaseSolver.__init__
+
+    def init_in_order(self, *args, **kwargs):
+        real_init(self, *args, **kwargs)
+        self._runner = _InOrder(self, order)
+        steps.append(self)
+
+    monkeypatch.setattr(TwoPhaseSolver, "__init__", init_in_order)
+    other = _mixture_run(False, threads)
+    assert steps and len(other._bands(0, other.ny, 0, other.nx)) == threads
+    a, b = other.checkpoint(), mixture.checkpoint()
+    for k in a.keys() - {"speed_max", "max_nu", "negative_count", "negative_mass"}:  # slots: one per band
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+
+
 class _Recorder:
     """A stand-in for a recorded launch: notes (segment, band) in a shared log."""
 

@@ -113,6 +113,13 @@ class BandRunner:
             for segment in program:  # one band everywhere: no thread to meet
                 self._run_band(segment, 0)
             return
+        if len(program[0]) == 1:
+            # a first segment of band 0 alone (the clock) runs before the threads are woken:
+            # the meeting that hands them the program is the one after it
+            self._run_band(program[0], 0)
+            program = program[1:]
+            if not program:
+                return
         wait = self._barrier.wait
         held: list[int] = []
         previous = {}
@@ -151,9 +158,10 @@ class BandRunner:
 
 def segments(phases) -> list:
     """The segments of `BandRunner.run` from a step's phases in order: each phase is
-    ``(commands, follows)`` with ``commands`` one recorded launch per band; a phase that
-    ``follows`` joins the segment before it (it reads nothing that segment wrote in other bands),
-    and so does a one-band phase after a one-band segment (same thread, in order)."""
+    ``(commands, follows)`` with ``commands`` one recorded launch per band (None: the band has
+    nothing to do); a phase that ``follows`` joins the segment before it (it reads nothing that
+    segment wrote in other bands), and so does a one-band phase after a one-band segment (same
+    thread, in order)."""
     program: list[list[list]] = []
     for commands, follows in phases:
         single = len(commands) == 1
@@ -162,7 +170,8 @@ def segments(phases) -> list:
             if len(commands) > len(last):
                 last.extend([] for _ in range(len(commands) - len(last)))
             for band, command in enumerate(commands):
-                last[band].append(command)
+                if command is not None:
+                    last[band].append(command)
         else:
-            program.append([[command] for command in commands])
+            program.append([[] if command is None else [command] for command in commands])
     return program

@@ -255,17 +255,19 @@ class BatchedSinglePhaseSolver:
 
     # ------------------------------------------------------------------ stepping
 
-    def _fill_ghosts(self, b: int):
+    def _fill_ghosts(self, b: int, bands=None):
+        """Ghost cells of buffer ``b`` in one launch per direction, after a meeting of the band
+        threads (each member's rows are spread over all bands)."""
         buf = self._buffers[b]
         bd = self.boundaries
         # west/east ghost columns row by row: every padded row of every member (the kernel is the
         # single-grid one; each row only reads itself)
         launch(self, self.kernels.fill_ghosts_x, (self.members * self.member_rows, 2 * GHOST), [
             buf["q"], buf["mx"], buf["my"], self._static[b],
-            self.geometry["zx"], self.geometry["zy"], self.nx, int(bd.west), int(bd.east)])
+            self.geometry["zx"], self.geometry["zy"], self.nx, int(bd.west), int(bd.east), 0])
         launch(self, self.kernels.fill_ghosts_y, (self.members, 2 * GHOST, self.nx + 2 * GHOST), [
             buf["q"], buf["mx"], buf["my"], self._static[b],
-            self.geometry["zx"], self.geometry["zy"], self.ny, int(bd.south), int(bd.north)])
+            self.geometry["zx"], self.geometry["zy"], self.ny, int(bd.south), int(bd.north), 0])
 
     def full_region(self):
         return (0, self.ny, 0, self.nx)

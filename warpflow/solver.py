@@ -248,10 +248,39 @@ def run_phase(solver, launches, follows: bool = False) -> None:
     reads nothing the phase before it wrote in other bands, so no barrier is needed in between);
     otherwise the launches run in order."""
     if solver.device.is_cpu and solver._program is not None:
-        solver._program.append(([recorded(solver, *x) for x in launches], follows))
+        solver._program.append(([None if x is None else recorded(solver, *x) for x in launches], follows))
         return
     for x in launches:
-        solver._launch(*x)  # the solver's hook (scripts/bench_breakdown.py times each launch there)
+        if x is not None:  # a band with nothing to do in this phase
+            solver._launch(*x)  # the solver's hook (scripts/bench_breakdown.py times each launch there)
+
+
+def halo_rows(bands, r0: int, r1: int) -> list[tuple[int, int]]:
+    """Per band (b0, b1) of the region's rows r0..r1: the rows [e0, e1) whose draining factors
+    and faces the band computes itself, one row beyond each edge it shares with another band
+    (from primitives two rows further out). The update of a band then reads only what its own
+    thread wrote this stage, so a stage needs one meeting of the threads instead of four; the
+    rows at a shared edge are computed by both bands, from the same inputs by the same code:
+    the same values (about 2 % more face work at two bands on Frank Slide)."""
+    return [(b0 - (b0 > r0), b1 + (b1 < r1)) for b0, b1 in bands]
+
+
+def ghost_phases(solver, bands, x_launch, y_launch) -> None:
+    """The ghost-cell fills of a stage as phases: ``x_launch(row0, rows)`` gives the west/east
+    launch over padded rows row0.., ``y_launch(k0, layers)`` the south/north one over ghost
+    layers k0.. (0..G-1 south, G..2G-1 north). With several bands each band fills the ghost
+    columns of its own rows (band 0 and the last also the rows beyond the region), then band 0
+    the south rows and the last band the north rows: what they read is what their own update and
+    west/east fill wrote (``follows``, no meeting)."""
+    rows = solver.ny + 2 * GHOST
+    if bands is None or len(bands) == 1:
+        solver._phase([x_launch(0, rows)], follows=bands is not None)
+        solver._phase([y_launch(0, 2 * GHOST)], follows=bands is not None)
+        return
+    n = len(bands)
+    edges = [0] + [b0 + GHOST for b0, _ in bands[1:]] + [rows]
+    solver._phase([x_launch(lo, hi - lo) for lo, hi in zip(edges[:-1], edges[1:])], follows=True)
+    solver._phase([y_launch(0, GHOST)] + [None] * (n - 2) + [y_launch(GHOST, GHOST)], follows=True)
 
 
 def run_step(solver, region) -> None:
@@ -506,15 +535,17 @@ class SinglePhaseSolver:
 
     # ------------------------------------------------------------------ stepping
 
-    def _fill_ghosts(self, b: int):
+    def _fill_ghosts(self, b: int, bands=None):
+        """Ghost cells of buffer ``b``: at once, or as the last phases of a stage over ``bands``
+        (`ghost_phases`)."""
         buf = self._buffers[b]
         bd = self.boundaries
-        launch(self, self.kernels.fill_ghosts_x, (self.ny + 2 * GHOST, 2 * GHOST), [
-            buf["q"], buf["mx"], buf["my"], self._static[b],
-            self.geometry["zx"], self.geometry["zy"], self.nx, int(bd.west), int(bd.east)])
-        launch(self, self.kernels.fill_ghosts_y, (2 * GHOST, self.nx + 2 * GHOST), [
-            buf["q"], buf["mx"], buf["my"], self._static[b],
-            self.geometry["zx"], self.geometry["zy"], self.ny, int(bd.south), int(bd.north)])
+        fields = [buf["q"], buf["mx"], buf["my"], self._static[b], self.geometry["zx"], self.geometry["zy"]]
+        ghost_phases(self, bands,
+                     lambda row0, rows: (self.kernels.fill_ghosts_x, (rows, 2 * GHOST),
+                                         fields + [self.nx, int(bd.west), int(bd.east), row0]),
+                     lambda k0, layers: (self.kernels.fill_ghosts_y, (layers, self.nx + 2 * GHOST),
+                                         fields + [self.ny, int(bd.south), int(bd.north), k0]))
 
     def _initial_speed(self):
         wp = self.wp
@@ -554,8 +585,10 @@ class SinglePhaseSolver:
         launch(self, kernel, dim, inputs)
 
     def _bands(self, r0: int, r1: int, c0: int, c1: int):
-        """Row bands of the region for the CPU worker threads (results do not depend on them)."""
-        n = max(1, min(self.threads, MAX_BANDS, (r1 - r0) * (c1 - c0) // MIN_BAND_CELLS))
+        """Row bands of the region for the CPU worker threads (results do not depend on them), at
+        least GHOST rows each: the ghost fills of band 0 and the last band read that many of
+        their own rows (`ghost_phases`)."""
+        n = max(1, min(self.threads, MAX_BANDS, (r1 - r0) * (c1 - c0) // MIN_BAND_CELLS, (r1 - r0) // GHOST))
         edges = [r0 + (r1 - r0) * k // n for k in range(n + 1)]
         return list(zip(edges[:-1], edges[1:]))
 
@@ -575,26 +608,27 @@ class SinglePhaseSolver:
         stages = RK_STAGES[self.integrator]
         plan = [(0, 0, 1), (1, 0, 0)] if self.integrator == "rk2" else [(0, 0, 1), (1, 0, 2), (2, 0, 0)]
         bands = self._bands(r0, r1, c0, c1)
-        # the primitives of every cell a stencil of the region reads: two cells beyond it
-        # (faces), in padded indices (GHOST = 2: always inside the padded array)
-        pr0, pr1, pc0, pc1 = r0 + GHOST - 2, r1 + GHOST + 2, c0 + GHOST - 2, c1 + GHOST + 2
-        prim_bands = self._bands(pr0, pr1, pc0, pc1)
+        # rows of each band's own faces and draining factors (halo_rows): one meeting per stage;
+        # the primitives of every cell their stencils read, two cells beyond (padded indices;
+        # GHOST = 2: always inside the padded array)
+        halos = halo_rows(bands, r0, r1)
+        pc0, pc1 = c0 + GHOST - 2, c1 + GHOST + 2
         pv = self.primitives
         for n, ((a, b), (src, base, dst)) in enumerate(zip(stages, plan)):
             last = n == len(stages) - 1
             bi, bb, bo = self._buffers[src], self._buffers[base], self._buffers[dst]
-            self._phase([(k.primitives, dim(b1 - b0, pc1 - pc0), [
+            self._phase([(k.primitives, dim(e1 - e0 + 4, pc1 - pc0), [
                 bi["q"], bi["mx"], bi["my"], g["zx"], g["zy"], g["c"], g["jac"], arg,
-                pv["vx"], pv["vy"], pv["r"], b0, pc0]) for b0, b1 in prim_bands])
-            self._phase([(k.face_x, dim(b1 - b0, c1 - c0 + 1), [
+                pv["vx"], pv["vy"], pv["r"], e0 + GHOST - 2, pc0]) for e0, e1 in halos])
+            self._phase([(k.face_x, dim(e1 - e0, c1 - c0 + 1), [
                 bi["q"], pv["vx"], pv["vy"], self._static[src], g["c"], g["jac"], g["ann_x"], g["d_west"],
-                g["d_east"], arg, self.faces_x, b0, c0]) for b0, b1 in bands])
-            self._phase([(k.face_y, dim(b1 - b0 + (b1 == r1), c1 - c0), [
+                g["d_east"], arg, self.faces_x, e0, c0]) for e0, e1 in halos], follows=True)
+            self._phase([(k.face_y, dim(e1 - e0 + 1, c1 - c0), [
                 bi["q"], pv["vx"], pv["vy"], self._static[src], g["c"], g["jac"], g["ann_y"], g["d_south"],
-                g["d_north"], arg, self.faces_y, b0, c0]) for b0, b1 in bands], follows=True)  # independent of face_x
-            self._phase([(k.drain, dim(b1 - b0, c1 - c0), [
-                bi["q"], self.faces_x, self.faces_y, self.dt_arr, arg, self.theta, b0, c0])
-                for b0, b1 in bands])
+                g["d_north"], arg, self.faces_y, e0, c0]) for e0, e1 in halos], follows=True)
+            self._phase([(k.drain, dim(e1 - e0, c1 - c0), [
+                bi["q"], self.faces_x, self.faces_y, self.dt_arr, arg, self.theta, e0, c0])
+                for e0, e1 in halos], follows=True)
             self._phase([(k.update, dim(b1 - b0, c1 - c0), [
                 bi["q"], bi["mx"], bi["my"], self._static[src], bb["q"], bb["mx"], bb["my"],
                 self.faces_x, self.faces_y, self.theta,
@@ -603,13 +637,13 @@ class SinglePhaseSolver:
                 self.dt_arr, self.real(a), self.real(b), arg,
                 bo["q"], bo["mx"], bo["my"], self._static[dst],
                 self.speed_max, int(last), self.negative_count, self.negative_mass, b0, c0, slot])
-                for slot, (b0, b1) in zip(range(0, REDUCTION_SLOTS, SLOT_STRIDE), bands)])
-            self._fill_ghosts(dst)
+                for slot, (b0, b1) in zip(range(0, REDUCTION_SLOTS, SLOT_STRIDE), bands)], follows=True)
+            self._fill_ghosts(dst, bands)
         if self.max_depth is not None:
             s = self.state
             self._phase([(k.accumulate_maxima, dim(b1 - b0, c1 - c0), [
                 s["q"], s["mx"], s["my"], g["zx"], g["zy"], arg, self.time_arr, self.arrival_depth,
-                self.max_depth, self.max_speed, self.arrival_time, b0, c0]) for b0, b1 in bands])
+                self.max_depth, self.max_speed, self.arrival_time, b0, c0]) for b0, b1 in bands], follows=True)
 
     def _clock_launch(self):
         """The launch that picks dt and advances time (one clock)."""

@@ -15,8 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .solver import GHOST, REDUCTION_SLOTS, RK_STAGES, SLOT_STRIDE, Boundaries, SinglePhaseSolver, bed_geometry, init_launch_settings, \
-    launch, restored_slots, used_slots
+from .solver import GHOST, REDUCTION_SLOTS, RK_STAGES, SLOT_STRIDE, Boundaries, SinglePhaseSolver, bed_geometry, ghost_phases, \
+    halo_rows, init_launch_settings, restored_slots, used_slots
 
 
 @dataclass(frozen=True)
@@ -438,15 +438,18 @@ class TwoPhaseSolver:
 
     # ------------------------------------------------------------------ stepping
 
-    def _fill_ghosts(self, b: int):
+    def _fill_ghosts(self, b: int, bands=None):
+        """Ghost cells of buffer ``b``: at once, or as the last phases of a stage over ``bands``
+        (`warpflow.solver.ghost_phases`)."""
         bd = self.boundaries
         g = self.geometry
-        launch(self, self.kernels.fill_ghosts_x, (self.ny + 2 * GHOST, 2 * GHOST), [
-            self._buffers[b], self._static[b], g["zx"], g["zy"], g["rise_x"], self.nx,
-            int(bd.west), int(bd.east)])
-        launch(self, self.kernels.fill_ghosts_y, (2 * GHOST, self.nx + 2 * GHOST), [
-            self._buffers[b], self._static[b], g["zx"], g["zy"], g["rise_y"], self.ny,
-            int(bd.south), int(bd.north)])
+        ghost_phases(self, bands,
+                     lambda row0, rows: (self.kernels.fill_ghosts_x, (rows, 2 * GHOST), [
+                         self._buffers[b], self._static[b], g["zx"], g["zy"], g["rise_x"], self.nx,
+                         int(bd.west), int(bd.east), row0]),
+                     lambda k0, layers: (self.kernels.fill_ghosts_y, (layers, self.nx + 2 * GHOST), [
+                         self._buffers[b], self._static[b], g["zx"], g["zy"], g["rise_y"], self.ny,
+                         int(bd.south), int(bd.north), k0]))
 
     def _initial_speed(self):
         self.speed_max.zero_()
@@ -510,36 +513,37 @@ class TwoPhaseSolver:
         stages = RK_STAGES[self.integrator]
         plan = [(0, 0, 1), (1, 0, 0)] if self.integrator == "rk2" else [(0, 0, 1), (1, 0, 2), (2, 0, 0)]
         bands = self._bands(r0, r1, c0, c1)
-        # the primitives of every cell a stencil of the region reads: two cells beyond it, in
-        # padded indices (GHOST = 2: always inside the padded array)
-        pr0, pr1, pc0, pc1 = r0 + GHOST - 2, r1 + GHOST + 2, c0 + GHOST - 2, c1 + GHOST + 2
-        prim_bands = self._bands(pr0, pr1, pc0, pc1)
+        # rows of each band's own faces and draining factors (warpflow.solver.halo_rows): one
+        # meeting per stage; the primitives of every cell their stencils read, two cells beyond
+        # (padded indices; GHOST = 2: always inside the padded array)
+        halos = halo_rows(bands, r0, r1)
+        pc0, pc1 = c0 + GHOST - 2, c1 + GHOST + 2
         for n, ((a, b), (src, base, dst)) in enumerate(zip(stages, plan)):
             last = n == len(stages) - 1
             si, sb, so = self._buffers[src], self._buffers[base], self._buffers[dst]
-            self._phase([(k.primitives, (b1 - b0, pc1 - pc0), [si, g["zx"], g["zy"], self.params, self.prim, b0, pc0])
-                         for b0, b1 in prim_bands])
-            self._phase([(k.face_x, (b1 - b0, c1 - c0 + 1), [
+            self._phase([(k.primitives, (e1 - e0 + 4, pc1 - pc0), [
+                si, g["zx"], g["zy"], self.params, self.prim, e0 + GHOST - 2, pc0]) for e0, e1 in halos])
+            self._phase([(k.face_x, (e1 - e0, c1 - c0 + 1), [
                 si, self.prim, self._static[src], g["zx"], g["zy"], g["d_west"], g["d_east"], self.params, self.faces_x,
-                b0, c0]) for b0, b1 in bands])
-            self._phase([(k.face_y, (b1 - b0 + (b1 == r1), c1 - c0), [
+                e0, c0]) for e0, e1 in halos], follows=True)
+            self._phase([(k.face_y, (e1 - e0 + 1, c1 - c0), [
                 si, self.prim, self._static[src], g["zx"], g["zy"], g["d_south"], g["d_north"], self.params, self.faces_y,
-                b0, c0]) for b0, b1 in bands], follows=True)  # independent of face_x
-            self._phase([(k.drain, (b1 - b0, c1 - c0), [
-                si, self.faces_x, self.faces_y, self.dt_arr, self.params, self.theta, b0, c0])
-                for b0, b1 in bands])
+                e0, c0]) for e0, e1 in halos], follows=True)
+            self._phase([(k.drain, (e1 - e0, c1 - c0), [
+                si, self.faces_x, self.faces_y, self.dt_arr, self.params, self.theta, e0, c0])
+                for e0, e1 in halos], follows=True)
             self._phase([(k.update, (b1 - b0, c1 - c0), [
                 si, self.prim, self._static[src], sb, self.faces_x, self.faces_y, self.theta,
                 g["zx"], g["zy"], g["zxx"], g["zxy"], g["zyy"], g["d_west"], g["d_east"], g["d_south"], g["d_north"],
                 self.dt_arr, self.real(a), self.real(b), self.params,
                 so, self._static[dst], self.speed_max, int(last),
                 self.negative_count, self.negative_mass, self.max_nu, b0, c0, slot])
-                for slot, (b0, b1) in zip(range(0, REDUCTION_SLOTS, SLOT_STRIDE), bands)])
-            self._fill_ghosts(dst)
+                for slot, (b0, b1) in zip(range(0, REDUCTION_SLOTS, SLOT_STRIDE), bands)], follows=True)
+            self._fill_ghosts(dst, bands)
         if self.max_depth is not None:
             self._phase([(k.accumulate_maxima, (b1 - b0, c1 - c0), [
                 self.state, g["zx"], g["zy"], self.params, self.time_arr, self.arrival_depth,
-                self.max_depth, self.max_speed, self.arrival_time, b0, c0]) for b0, b1 in bands])
+                self.max_depth, self.max_speed, self.arrival_time, b0, c0]) for b0, b1 in bands], follows=True)
 
     def step(self, t_target: float):
         """One full Runge-Kutta step; dt [s] is CFL-limited and shortened to land on t_target [s]."""
