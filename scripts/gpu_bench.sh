@@ -5,6 +5,7 @@
 #   carry: [".carry"]; command: bash scripts/gpu_bench.sh
 # SIZES, SCENES, SNAPSHOT_SCENES, BREAKDOWN_SIZES narrow the parts; F64=0 skips the float64 kernels.
 # PARTS picks what runs (default kernels scenes ensemble, about 8 minutes): PARTS=ensemble bash scripts/gpu_bench.sh
+#   sweep:     the Hsiaolin-size run at other CUDA block sizes (BLOCK_DIMS, default "128 512")
 #   snapshots: Colima with a snapshot every 10 s, written in the foreground and in the background
 #   baseline:  the kernel and scene benchmarks of an older tree in .carry/base/base.tar.xz (made with
 #              `git archive COMMIT kernels warpflow dem scripts pyproject.toml | xz > .carry/base/base.tar.xz`),
@@ -23,7 +24,7 @@ git rev-parse HEAD 2>/dev/null | tee -a "$OUT/gpu.txt"
 part kernels && python3 scripts/bench_kernels.py --device cuda --models granular full --precision float32 ${SIZES:+--sizes $SIZES} \
     --csv "$OUT/kernels_f32.csv" 2>&1 | grep -v '^Warp\|^Module' | tee "$OUT/kernels_f32.txt"
 part kernels && [ "${F64:-1}" = 1 ] && python3 scripts/bench_kernels.py --device cuda --models granular full --precision float64 \
-    --sizes 1024 2048 4096 --csv "$OUT/kernels_f64.csv" 2>&1 | grep -v '^Warp\|^Module' | tee "$OUT/kernels_f64.txt"
+    --sizes ${F64_SIZES:-1024 2048 4096} --csv "$OUT/kernels_f64.csv" 2>&1 | grep -v '^Warp\|^Module' | tee "$OUT/kernels_f64.txt"
 part scenes && python3 scripts/bench_scenes.py --device cuda --data .carry/data --scenes ${SCENES:-chute frank hsiaolin colima} \
     --active-region-check 20 --maps "$OUT/maps" --json "$OUT/scenes.json" 2>&1 | grep -v '^Warp\|^Module' | tee "$OUT/scenes.txt"
 # members per hour, batched against one after another (docs/PERFORMANCE.md "Ensembles")
@@ -31,6 +32,13 @@ part ensemble && python3 scripts/bench_ensemble.py --device cuda --data .carry/d
     --json "$OUT/ensemble.json" --csv "$OUT/ensemble.csv" 2>&1 | grep -v '^Warp\|^Module' | tee "$OUT/ensemble.txt"
 part breakdown && python3 scripts/bench_breakdown.py --device cuda --sizes ${BREAKDOWN_SIZES:-1024 4096} --models granular full \
     --csv "$OUT/breakdown.csv" 2>&1 | grep -v '^Warp\|^Module' | tee "$OUT/breakdown.txt"
+# CUDA block size (WARPFLOW_CUDA_BLOCK_DIM, default 256) on the Hsiaolin-size run: BLOCK_DIMS="64 128 512"
+if part sweep; then
+    for bd in ${BLOCK_DIMS:-128 512}; do
+        WARPFLOW_CUDA_BLOCK_DIM=$bd python3 scripts/bench_scenes.py --device cuda --data .carry/data --scenes hsiaolin \
+            --json "$OUT/sweep_$bd.json" 2>&1 | grep -v '^Warp\|^Module' | sed "s/^/block $bd: /" | tee -a "$OUT/sweep.txt"
+    done
+fi
 part snapshots && python3 scripts/bench_scenes.py --device cuda --data .carry/data --scenes ${SNAPSHOT_SCENES:-colima hsiaolin} \
     --snapshot-check 10 --snapshot-dir /tmp/snapshots --json "$OUT/snapshots.json" 2>&1 | grep -v '^Warp\|^Module' \
     | tee "$OUT/snapshots.txt"

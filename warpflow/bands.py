@@ -3,14 +3,20 @@
 Warp runs a CPU kernel on one core and releases the GIL during the launch, so bands of rows
 launched from several threads run in parallel. A step is a short program of phases (the
 primitives, the faces, the draining factors, the update, the ghost cells, per stage); a phase
-reads what the one before wrote, so the threads meet between phases. Handing each phase to a
+that reads what another band wrote in the phase before needs a meeting of the threads in
+between. The solvers avoid most of them: each band computes the faces and draining factors of
+one row beyond its shared edges itself (`warpflow.solver.halo_rows`) and fills its own ghost
+cells, so the threads meet once per Runge-Kutta stage (and the clock, run by the calling thread
+alone before the workers are woken, costs no meeting). Handing each phase to a
 thread pool cost about 90 us per phase on the 2-core machine (a future's round trip), more than
 a third of a small kernel; here each worker gets the whole step at once and the threads meet at
 a barrier instead: ``pthread_barrier_wait`` through ctypes (about 30 us, the GIL released while
 waiting), or ``threading.Barrier`` where the C library has none (macOS, Windows).
 
-The partition into bands never changes a result: every kernel writes only its own cells (and
-its own reduction slot), see `warpflow.solver.SinglePhaseSolver._bands`.
+The partition into bands never changes a result: every update writes only its own cells (and
+its own reduction slot), and the rows two bands both compute (faces, draining factors,
+primitives at a shared edge) get the same values from the same inputs, see
+`warpflow.solver.SinglePhaseSolver._bands` and `warpflow.solver.halo_rows`.
 """
 
 from __future__ import annotations
