@@ -862,7 +862,7 @@ def _build(opt: SinglePhaseOptions):
         # pressure + gravity with the cell's own metric (well-balanced, module docstring):
         # [K g (S_+ - S_-) / (2 c) + g hbar (b_+ - b_-)] / Delta, the cell being the left side
         # of its plus face (components 4, 5) and the right side of its minus face (6, 7)
-        half_inv_c = real(0.5) / c0
+        half_inv_c = real(0.5) * jac0  # = 0.5 / c0 exactly (jac0 = 1 / c0 rounded; halving is exact)
         pg_x = k_cell * p.gravity * (fx[3, jj, ii + 1] - fx[8, jj, ii]) * half_inv_c
         pg_x += p.gravity * real(0.5) * (fx[4, jj, ii + 1] + fx[6, jj, ii]) * (fx[5, jj, ii + 1] - fx[7, jj, ii])
         pg_y = k_cell * p.gravity * (fy[3, jj + 1, ii] - fy[8, jj, ii]) * half_inv_c
@@ -909,10 +909,14 @@ def _build(opt: SinglePhaseOptions):
             # Coulomb friction by clipping (MODEL §5.5): stops, never reverses
             friction = jac0 * p.tan_basal * p.gravity * h0 * wp.max(normal_load, real(0.0))
             vz = zx0 * mx_star + zy0 * my_star
-            mag = wp.sqrt(mx_star * mx_star + my_star * my_star + vz * vz)
+            m2 = mx_star * mx_star + my_star * my_star + vz * vz
+            stop = dt * friction
             factor = real(0.0)
-            if mag > real(0.0):
-                factor = wp.max(real(0.0), real(1.0) - dt * friction / mag)
+            if m2 > real(0.0) and stop * stop <= real(1.001) * m2:
+                # (beyond that, friction certainly stops the cell: factor 0 without the square
+                # root and division, the same result)
+                mag = wp.sqrt(m2)
+                factor = wp.max(real(0.0), real(1.0) - stop / mag)
             if factor == real(0.0):
                 held = 1
             mx_star = mx_star * factor
@@ -975,10 +979,16 @@ def _build(opt: SinglePhaseOptions):
             bound = bound + dt * p.gravity * wp.sqrt(zx0 * zx0 + zy0 * zy0) * c0
             bound = wp.max(real(0.0), bound - real(2.0) * wp.sqrt(p.k_speed * p.gravity * c0 * q_new / jac0))
             vzn = zx0 * mx_new + zy0 * my_new
-            speed_new = wp.sqrt(mx_new * mx_new + my_new * my_new + vzn * vzn) / q_new
-            if speed_new > bound:
-                mx_new = mx_new * (bound / speed_new)
-                my_new = my_new * (bound / speed_new)
+            m2 = mx_new * mx_new + my_new * my_new + vzn * vzn
+            limit = bound * q_new
+            if m2 > real(0.999) * limit * limit:
+                # near or beyond the bound; elsewhere the speed is clearly below it and the square
+                # root and division of the exact test are skipped (the same result; 12 % of this
+                # kernel's time: they ended its longest chain of dependent operations)
+                speed_new = wp.sqrt(m2) / q_new
+                if speed_new > bound:
+                    mx_new = mx_new * (bound / speed_new)
+                    my_new = my_new * (bound / speed_new)
         if wet:
             # a lake margin (BUG-7): only the flat-surface exemption of the reconstruction gives
             # a cell a face depth beyond twice its own depth (otherwise the two face depths of a
@@ -1009,14 +1019,19 @@ def _build(opt: SinglePhaseOptions):
             # (obstructed: not a face that the cell's own reconstruction left dry, as at the tip of
             # a front under a compressive limiter, where the rule stopped the Mangeney front:
             # L1 29x the paper's with MC; docs/ACCURACY.md, fourth session)
-            blocked_e = obstructed(east, fx[5, jj, ii + 1], d_east[j, i], d_west[j, i + 1], q_in[j, i + 1] / jc[j, i + 1], p.dry_depth)
-            blocked_w = obstructed(west, fx[7, jj, ii], d_west[j, i], d_east[j, i - 1], q_in[j, i - 1] / jc[j, i - 1], p.dry_depth)
-            blocked_n = obstructed(north, fy[5, jj + 1, ii], d_north[j, i], d_south[j + 1, i], q_in[j + 1, i] / jc[j + 1, i], p.dry_depth)
-            blocked_s = obstructed(south, fy[7, jj, ii], d_south[j, i], d_north[j - 1, i], q_in[j - 1, i] / jc[j - 1, i], p.dry_depth)
-            if (mx_new > real(0.0) and blocked_e) or (mx_new < real(0.0) and blocked_w):
-                mx_new = real(0.0)
-            if (my_new > real(0.0) and blocked_n) or (my_new < real(0.0) and blocked_s):
-                my_new = real(0.0)
+            # (only the face the velocity points to is tested: its neighbour's depth costs a division)
+            if mx_new > real(0.0):
+                if obstructed(east, fx[5, jj, ii + 1], d_east[j, i], d_west[j, i + 1], q_in[j, i + 1] / jc[j, i + 1], p.dry_depth):
+                    mx_new = real(0.0)
+            elif mx_new < real(0.0):
+                if obstructed(west, fx[7, jj, ii], d_west[j, i], d_east[j, i - 1], q_in[j, i - 1] / jc[j, i - 1], p.dry_depth):
+                    mx_new = real(0.0)
+            if my_new > real(0.0):
+                if obstructed(north, fy[5, jj + 1, ii], d_north[j, i], d_south[j + 1, i], q_in[j + 1, i] / jc[j + 1, i], p.dry_depth):
+                    my_new = real(0.0)
+            elif my_new < real(0.0):
+                if obstructed(south, fy[7, jj, ii], d_south[j, i], d_north[j - 1, i], q_in[j - 1, i] / jc[j - 1, i], p.dry_depth):
+                    my_new = real(0.0)
         if q_new < p.dry_depth * jac0:
             mx_new = real(0.0)
             my_new = real(0.0)
