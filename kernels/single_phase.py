@@ -322,8 +322,6 @@ def _build(opt: SinglePhaseOptions):
         """
         qL = jL * hL
         qR = jR * hR
-        sL = wp.sqrt(p.k_speed * p.gravity * annL * cL * hL)
-        sR = wp.sqrt(p.k_speed * p.gravity * annR * cR * hR)
         xL = (cL * hL) * (cL * hL)
         xR = (cR * hR) * (cR * hR)
         jf = real(0.5) * (jL + jR)
@@ -350,7 +348,11 @@ def _build(opt: SinglePhaseOptions):
                     u1 = u1 + fR1
                     u2 = u2 + fR2
                 return u0, u1, u2, real(0.5) * (xL + xR)
+        # the sides' gravity-wave speeds, only where a flux uses them (square roots on the
+        # longest chain of the face: not for donor-cell faces, nor between two held cells)
         if wp.static(central_upwind):
+            sL = wp.sqrt(p.k_speed * p.gravity * annL * cL * hL)
+            sR = wp.sqrt(p.k_speed * p.gravity * annR * cR * hR)
             ap = wp.max(wp.max(vnL + sL, vnR + sR), real(0.0))
             am = wp.min(wp.min(vnL - sL, vnR - sR), real(0.0))
             if wp.static(static_rule):
@@ -368,10 +370,10 @@ def _build(opt: SinglePhaseOptions):
                     wl * fL1 + wr * fR1 + d * (qR * vnR - qL * vnL),
                     wl * fL2 + wr * fR2 + d * (qR * vtR - qL * vtL),
                     wl * xL + wr * xR)
-        a = wp.max(wp.abs(vnL) + sL, wp.abs(vnR) + sR)
-        if wp.static(static_rule):
-            if face_kind == FACE_HELD:
-                a = real(0.0)
+        a = real(0.0)
+        if face_kind != FACE_HELD or not wp.static(static_rule):
+            a = wp.max(wp.abs(vnL) + wp.sqrt(p.k_speed * p.gravity * annL * cL * hL),
+                       wp.abs(vnR) + wp.sqrt(p.k_speed * p.gravity * annR * cR * hR))
         half_a = real(0.5) * a
         return (real(0.5) * (fL0 + fR0) - half_a * dw,
                 real(0.5) * (fL1 + fR1) - half_a * (qR * vnR - qL * vnL),
@@ -382,6 +384,12 @@ def _build(opt: SinglePhaseOptions):
     def cell_speed(h: real, vx: real, vy: real, zx: real, zy: real, p: Params) -> real:
         """max(a_xi / dx, a_eta / dy) with a = |v| + sqrt(K g A_nn c h) (MODEL §5.3)."""
         c = normal_c(zx, zy)
+        return cell_speed_of(h, vx, vy, zx, zy, c, wp.sqrt(zx * zx + zy * zy) * c, p)
+
+    @wp.func(module=module)
+    def cell_speed_of(h: real, vx: real, vy: real, zx: real, zy: real, c: real, sine: real, p: Params) -> real:
+        """`cell_speed` with the cell's c = normal_c(zx, zy) and sine = |grad z| c known (the
+        update has both: two square roots and a division fewer at the end of its chain)."""
         a11 = c * c * (real(1.0) + zy * zy)
         a22 = c * c * (real(1.0) + zx * zx)
         ax = wp.abs(vx) + wp.sqrt(p.k_speed * p.gravity * a11 * c * h)
@@ -390,7 +398,6 @@ def _build(opt: SinglePhaseOptions):
         if h > p.dry_depth:
             # the source's own scale (EXT-6): a film at rest has almost no wave speed, but gravity
             # g sin(theta) moves it a cell in sqrt(2 dx / (g sin theta)); dt <= CFL sqrt(dx / (g sin))
-            sine = wp.sqrt(zx * zx + zy * zy) * c
             rate = wp.max(rate, wp.sqrt(p.gravity * sine * wp.max(p.inv_dx, p.inv_dy)))
         return rate
 
@@ -1052,7 +1059,7 @@ def _build(opt: SinglePhaseOptions):
             h_new = q_new / jac0
             vxn = desingularised_velocity(h_new, mx_new / jac0, p)
             vyn = desingularised_velocity(h_new, my_new / jac0, p)
-            wp.atomic_max(speed_max, slot, cell_speed(h_new, vxn, vyn, zx0, zy0, p))
+            wp.atomic_max(speed_max, slot, cell_speed_of(h_new, vxn, vyn, zx0, zy0, c0, wp.sqrt(zx0 * zx0 + zy0 * zy0) * c0, p))
 
     @wp.kernel(module=module)
     def initial_speed(
