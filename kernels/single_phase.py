@@ -81,17 +81,25 @@ class SinglePhaseOptions:
     batched: bool = False
 
 
-_CACHE: dict[SinglePhaseOptions, object] = {}
+_CACHE: dict[tuple[SinglePhaseOptions, bool], object] = {}
 
 
-def build_single_phase(options: SinglePhaseOptions):
-    """Return (and cache per process) the kernels specialised for ``options``."""
-    if options not in _CACHE:
-        _CACHE[options] = _build(options)
-    return _CACHE[options]
+def build_single_phase(options: SinglePhaseOptions, row_loop: bool = False):
+    """Return (and cache per process) the kernels specialised for ``options``.
+
+    ``row_loop`` (CPU, one grid): the per-cell kernels (primitives, faces, drain, update) are
+    launched with one thread per row, which loops over the ``ncols`` columns; otherwise (CUDA,
+    batched) one thread per cell. On the CPU a thread is a call of the kernel function, which
+    copies its array arguments and divides the thread index into row and column: 8 % of the
+    update's time, once per cell instead of once per row. The results are the same."""
+    row_loop = bool(row_loop) and not options.batched
+    key = (options, row_loop)
+    if key not in _CACHE:
+        _CACHE[key] = _build(options, row_loop)
+    return _CACHE[key]
 
 
-def _build(opt: SinglePhaseOptions):
+def _build(opt: SinglePhaseOptions, row_loop: bool):
     real = wp.float64 if opt.precision == "float64" else wp.float32
     granular = opt.model == "granular"
     use_curvature = opt.curvature
@@ -106,7 +114,7 @@ def _build(opt: SinglePhaseOptions):
     uphill_rule = static_rule or not granular
     G = GHOST
     # one Warp module (one compile, cached on disk) per specialisation
-    module = "warpflow_single_phase_" + hashlib.sha1(repr(opt).encode()).hexdigest()[:12]
+    module = "warpflow_single_phase_" + hashlib.sha1(repr((opt, row_loop)).encode()).hexdigest()[:12]
     # forward only: no adjoint code (a cold compile takes half the time or less)
     wp.get_module(module).options["enable_backward"] = False
     limited = make_limiter(real, opt.limiter, opt.theta, module=module)
@@ -588,7 +596,7 @@ def _build(opt: SinglePhaseOptions):
         zx: wp.array2d(dtype=real), zy: wp.array2d(dtype=real),
         cc: wp.array2d(dtype=real), jc: wp.array2d(dtype=real), params: ParamsArg,
         vx: wp.array2d(dtype=real), vy: wp.array2d(dtype=real), rs: wp.array2d(dtype=real),
-        row0: int, col0: int,
+        row0: int, col0: int, ncols: int,
     ):
         """Per stage, every cell the stage's stencils read (padded rows and columns from
         ``row0``, ``col0``): the desingularised velocities and the Riemann invariant
@@ -596,26 +604,30 @@ def _build(opt: SinglePhaseOptions):
         five update neighbours that read them (a pure function of the cell, so all readers see
         the same value)."""
         if wp.static(batched):
-            member, j, i = wp.tid()
+            member, j, i_tid = wp.tid()
             p = params.members[member]
             j += member * params.rows
         else:
-            j, i = wp.tid()
+            j, i_tid = wp.tid()
             p = params
         j += row0
-        i += col0
-        if q[j, i] == real(0.0):
-            vx[j, i] = real(0.0)
-            vy[j, i] = real(0.0)
-            rs[j, i] = real(0.0)
-            return
-        jk = jc[j, i]
-        hk = q[j, i] / jk
-        u = desingularised_velocity(hk, mx[j, i] / jk, p)
-        w = desingularised_velocity(hk, my[j, i] / jk, p)
-        vx[j, i] = u
-        vy[j, i] = w
-        rs[j, i] = riemann_speed(hk, u, w, zx[j, i], zy[j, i], cc[j, i], p)
+        i_first = i_tid + col0
+        i_last = i_first + 1  # a cell per thread (CUDA)
+        if wp.static(row_loop):
+            i_last = col0 + ncols  # a row per thread (CPU: launched with one column; row_loop)
+        for i in range(i_first, i_last):
+            if q[j, i] == real(0.0):
+                vx[j, i] = real(0.0)
+                vy[j, i] = real(0.0)
+                rs[j, i] = real(0.0)
+                continue
+            jk = jc[j, i]
+            hk = q[j, i] / jk
+            u = desingularised_velocity(hk, mx[j, i] / jk, p)
+            w = desingularised_velocity(hk, my[j, i] / jk, p)
+            vx[j, i] = u
+            vy[j, i] = w
+            rs[j, i] = riemann_speed(hk, u, w, zx[j, i], zy[j, i], cc[j, i], p)
 
     @wp.kernel(module=module)
     def face_x(
@@ -623,56 +635,60 @@ def _build(opt: SinglePhaseOptions):
         static_flags: wp.array2d(dtype=wp.int32),
         cc: wp.array2d(dtype=real), jc: wp.array2d(dtype=real), ann_x: wp.array2d(dtype=real),
         d_west: wp.array2d(dtype=real), d_east: wp.array2d(dtype=real),
-        params: ParamsArg, faces: wp.array3d(dtype=real), row0: int, col0: int,
+        params: ParamsArg, faces: wp.array3d(dtype=real), row0: int, col0: int, ncols: int,
     ):
         """Faces between columns i-1 and i (i = 0..nx) of interior row j; x is the normal."""
         if wp.static(batched):
-            member, j, i = wp.tid()
-            if params.dt[member] == wp.float64(0.0) or not in_member_region(params, member, j + row0, i + col0, 0, 1):
+            member, j, i_tid = wp.tid()
+            if params.dt[member] == wp.float64(0.0) or not in_member_region(params, member, j + row0, i_tid + col0, 0, 1):
                 return
             p = params.members[member]
             j += member * params.rows
         else:
-            j, i = wp.tid()
+            j, i_tid = wp.tid()
             p = params
         j += row0
-        i += col0
-        row = j + G
-        if dry_face(q[row, i + G - 1], jc[row, i + G - 1], q[row, i + G], jc[row, i + G], p):
-            write_dry_face(faces, j, i)
-            return
-        h = vec4()
-        c = vec4()
-        jac = vec4()
-        ann = vec4()
-        dm = vec4()
-        dp = vec4()
-        vn = vec4()
-        vt = vec4()
-        for k in range(4):
-            col = i + G - 2 + k
-            jk = jc[row, col]
-            c[k] = cc[row, col]
-            jac[k] = jk
-            ann[k] = ann_x[row, col]
-            h[k] = q[row, col] / jk
-            vn[k] = vx[row, col]
-            vt[k] = vy[row, col]
-            dm[k] = d_west[row, col]
-            dp[k] = d_east[row, col]
-        f0, f1, f2, moment, hl, bl, hr, br, moment_r = face_from_stencil(
-            h, c, jac, ann, dm, dp, vn, vt,
-            static_flags[row, i + G - 1], static_flags[row, i + G], p.inv_dx, p)
-        f0, f1, f2 = outflow_only(f0, f1, f2, i, q.shape[1] - 2 * G, p.open_sides[0], p.open_sides[1])
-        faces[0, j, i] = f0
-        faces[1, j, i] = f1
-        faces[2, j, i] = f2
-        faces[3, j, i] = moment
-        faces[4, j, i] = hl
-        faces[5, j, i] = bl
-        faces[6, j, i] = hr
-        faces[7, j, i] = br
-        faces[8, j, i] = moment_r
+        i_first = i_tid + col0
+        i_last = i_first + 1  # a cell per thread (CUDA)
+        if wp.static(row_loop):
+            i_last = col0 + ncols  # a row per thread (CPU: launched with one column; row_loop)
+        for i in range(i_first, i_last):
+            row = j + G
+            if dry_face(q[row, i + G - 1], jc[row, i + G - 1], q[row, i + G], jc[row, i + G], p):
+                write_dry_face(faces, j, i)
+                continue
+            h = vec4()
+            c = vec4()
+            jac = vec4()
+            ann = vec4()
+            dm = vec4()
+            dp = vec4()
+            vn = vec4()
+            vt = vec4()
+            for k in range(4):
+                col = i + G - 2 + k
+                jk = jc[row, col]
+                c[k] = cc[row, col]
+                jac[k] = jk
+                ann[k] = ann_x[row, col]
+                h[k] = q[row, col] / jk
+                vn[k] = vx[row, col]
+                vt[k] = vy[row, col]
+                dm[k] = d_west[row, col]
+                dp[k] = d_east[row, col]
+            f0, f1, f2, moment, hl, bl, hr, br, moment_r = face_from_stencil(
+                h, c, jac, ann, dm, dp, vn, vt,
+                static_flags[row, i + G - 1], static_flags[row, i + G], p.inv_dx, p)
+            f0, f1, f2 = outflow_only(f0, f1, f2, i, q.shape[1] - 2 * G, p.open_sides[0], p.open_sides[1])
+            faces[0, j, i] = f0
+            faces[1, j, i] = f1
+            faces[2, j, i] = f2
+            faces[3, j, i] = moment
+            faces[4, j, i] = hl
+            faces[5, j, i] = bl
+            faces[6, j, i] = hr
+            faces[7, j, i] = br
+            faces[8, j, i] = moment_r
 
     @wp.kernel(module=module)
     def face_y(
@@ -680,90 +696,98 @@ def _build(opt: SinglePhaseOptions):
         static_flags: wp.array2d(dtype=wp.int32),
         cc: wp.array2d(dtype=real), jc: wp.array2d(dtype=real), ann_y: wp.array2d(dtype=real),
         d_south: wp.array2d(dtype=real), d_north: wp.array2d(dtype=real),
-        params: ParamsArg, faces: wp.array3d(dtype=real), row0: int, col0: int,
+        params: ParamsArg, faces: wp.array3d(dtype=real), row0: int, col0: int, ncols: int,
     ):
         """Faces between rows j-1 and j (j = 0..ny) of interior column i; y is the normal
         (the x code with the components swapped)."""
         if wp.static(batched):
-            member, j, i = wp.tid()
-            if params.dt[member] == wp.float64(0.0) or not in_member_region(params, member, j + row0, i + col0, 1, 0):
+            member, j, i_tid = wp.tid()
+            if params.dt[member] == wp.float64(0.0) or not in_member_region(params, member, j + row0, i_tid + col0, 1, 0):
                 return
             p = params.members[member]
             base = member * params.rows  # the member's first padded row
             rows = params.rows
             j += base
         else:
-            j, i = wp.tid()
+            j, i_tid = wp.tid()
             p = params
             base = int(0)
             rows = q.shape[0]
         j += row0
-        i += col0
-        col = i + G
-        if dry_face(q[j + G - 1, col], jc[j + G - 1, col], q[j + G, col], jc[j + G, col], p):
-            write_dry_face(faces, j, i)
-            return
-        h = vec4()
-        c = vec4()
-        jac = vec4()
-        ann = vec4()
-        dm = vec4()
-        dp = vec4()
-        vn = vec4()
-        vt = vec4()
-        for k in range(4):
-            row = j + G - 2 + k
-            jk = jc[row, col]
-            c[k] = cc[row, col]
-            jac[k] = jk
-            ann[k] = ann_y[row, col]
-            h[k] = q[row, col] / jk
-            vn[k] = vy[row, col]
-            vt[k] = vx[row, col]
-            dm[k] = d_south[row, col]
-            dp[k] = d_north[row, col]
-        f0, f1, f2, moment, hl, bl, hr, br, moment_r = face_from_stencil(
-            h, c, jac, ann, dm, dp, vn, vt,
-            static_flags[j + G - 1, col], static_flags[j + G, col], p.inv_dy, p)
-        f0, f1, f2 = outflow_only(f0, f1, f2, j - base, rows - 2 * G, p.open_sides[2], p.open_sides[3])
-        faces[0, j, i] = f0
-        faces[1, j, i] = f1
-        faces[2, j, i] = f2
-        faces[3, j, i] = moment
-        faces[4, j, i] = hl
-        faces[5, j, i] = bl
-        faces[6, j, i] = hr
-        faces[7, j, i] = br
-        faces[8, j, i] = moment_r
+        i_first = i_tid + col0
+        i_last = i_first + 1  # a cell per thread (CUDA)
+        if wp.static(row_loop):
+            i_last = col0 + ncols  # a row per thread (CPU: launched with one column; row_loop)
+        for i in range(i_first, i_last):
+            col = i + G
+            if dry_face(q[j + G - 1, col], jc[j + G - 1, col], q[j + G, col], jc[j + G, col], p):
+                write_dry_face(faces, j, i)
+                continue
+            h = vec4()
+            c = vec4()
+            jac = vec4()
+            ann = vec4()
+            dm = vec4()
+            dp = vec4()
+            vn = vec4()
+            vt = vec4()
+            for k in range(4):
+                row = j + G - 2 + k
+                jk = jc[row, col]
+                c[k] = cc[row, col]
+                jac[k] = jk
+                ann[k] = ann_y[row, col]
+                h[k] = q[row, col] / jk
+                vn[k] = vy[row, col]
+                vt[k] = vx[row, col]
+                dm[k] = d_south[row, col]
+                dp[k] = d_north[row, col]
+            f0, f1, f2, moment, hl, bl, hr, br, moment_r = face_from_stencil(
+                h, c, jac, ann, dm, dp, vn, vt,
+                static_flags[j + G - 1, col], static_flags[j + G, col], p.inv_dy, p)
+            f0, f1, f2 = outflow_only(f0, f1, f2, j - base, rows - 2 * G, p.open_sides[2], p.open_sides[3])
+            faces[0, j, i] = f0
+            faces[1, j, i] = f1
+            faces[2, j, i] = f2
+            faces[3, j, i] = moment
+            faces[4, j, i] = hl
+            faces[5, j, i] = bl
+            faces[6, j, i] = hr
+            faces[7, j, i] = br
+            faces[8, j, i] = moment_r
 
     @wp.kernel(module=module)
     def drain(
         q: wp.array2d(dtype=real), fx: wp.array3d(dtype=real), fy: wp.array3d(dtype=real),
-        dt_arr: wp.array(dtype=wp.float64), params: ParamsArg, theta: wp.array2d(dtype=real), row0: int, col0: int,
+        dt_arr: wp.array(dtype=wp.float64), params: ParamsArg, theta: wp.array2d(dtype=real), row0: int, col0: int, ncols: int,
     ):
         """Draining factor (Bollermann, Chen, Kurganov & Noelle 2013): the share of each
         outgoing mass flux a cell can pay this sub-step, so depths never become negative."""
         if wp.static(batched):
-            member, j, i = wp.tid()
-            if params.dt[member] == wp.float64(0.0) or not in_member_region(params, member, j + row0, i + col0, 0, 0):
+            member, j, i_tid = wp.tid()
+            if params.dt[member] == wp.float64(0.0) or not in_member_region(params, member, j + row0, i_tid + col0, 0, 0):
                 return
             p = params.members[member]
             j += member * params.rows
         else:
-            j, i = wp.tid()
+            j, i_tid = wp.tid()
             member = int(0)
             p = params
         j += row0
-        i += col0
-        dt = real(dt_arr[member])
-        out = (wp.max(fx[0, j, i + 1], real(0.0)) + wp.max(-fx[0, j, i], real(0.0))) * p.inv_dx
-        out += (wp.max(fy[0, j + 1, i], real(0.0)) + wp.max(-fy[0, j, i], real(0.0))) * p.inv_dy
-        demand = dt * out
-        available = q[j + G, i + G]
-        factor = real(1.0)
-        if demand > available:
-            factor = available / demand
-        theta[j + G, i + G] = factor
+        i_first = i_tid + col0
+        i_last = i_first + 1  # a cell per thread (CUDA)
+        if wp.static(row_loop):
+            i_last = col0 + ncols  # a row per thread (CPU: launched with one column; row_loop)
+        for i in range(i_first, i_last):
+            dt = real(dt_arr[member])
+            out = (wp.max(fx[0, j, i + 1], real(0.0)) + wp.max(-fx[0, j, i], real(0.0))) * p.inv_dx
+            out += (wp.max(fy[0, j + 1, i], real(0.0)) + wp.max(-fy[0, j, i], real(0.0))) * p.inv_dy
+            demand = dt * out
+            available = q[j + G, i + G]
+            factor = real(1.0)
+            if demand > available:
+                factor = available / demand
+            theta[j + G, i + G] = factor
 
     @wp.func(module=module)
     def drain_share(mass_flux: real, theta_minus_side: real, theta_plus_side: real) -> real:
@@ -792,7 +816,7 @@ def _build(opt: SinglePhaseOptions):
         static_out: wp.array2d(dtype=wp.int32),
         speed_max: wp.array(dtype=real), with_speed: int,
         negative_count: wp.array(dtype=wp.int32), negative_mass: wp.array(dtype=wp.float64),
-        row0: int, col0: int, slot: int,
+        row0: int, col0: int, ncols: int, slot: int,
     ):
         """One Euler sub-step U* = U_in + dt L(U_in), friction-clipped, then
         U_out = base_weight U_base + stage_weight U* (SSP Runge-Kutta, MODEL §5.4).
@@ -800,8 +824,8 @@ def _build(opt: SinglePhaseOptions):
         Reductions go to element ``slot`` of their arrays: one slot per band of rows launched
         from its own CPU thread (Warp's CPU atomics are not atomic across threads)."""
         if wp.static(batched):
-            member, jj, ii = wp.tid()
-            if not in_member_region(params, member, jj + row0, ii + col0, 0, 0):
+            member, jj, ii_tid = wp.tid()
+            if not in_member_region(params, member, jj + row0, ii_tid + col0, 0, 0):
                 return
             p = params.members[member]
             base = member * params.rows  # the member's first padded row
@@ -809,257 +833,261 @@ def _build(opt: SinglePhaseOptions):
             jj += base
             slot += member * params.slots
         else:
-            jj, ii = wp.tid()
+            jj, ii_tid = wp.tid()
             member = int(0)
             p = params
             base = int(0)
             end = q_in.shape[0] - G
         jj += row0
-        ii += col0
-        j = jj + G
-        i = ii + G
-        dt = real(dt_arr[member])
-        if dt == real(0.0):
-            # a step after the target time was reached (CUDA graph chunks): exactly nothing
-            q_out[j, i] = q_in[j, i]
-            mx_out[j, i] = mx_in[j, i]
-            my_out[j, i] = my_in[j, i]
-            static_out[j, i] = static_in[j, i]
-            return
-        if (p.dry_depth > real(0.0) and q_in[j, i] == real(0.0) and q_base[j, i] == real(0.0) and q_in[j, i - 1] == real(0.0)
-                and q_in[j, i + 1] == real(0.0) and q_in[j - 1, i] == real(0.0) and q_in[j + 1, i] == real(0.0)):
-            # an empty cell among empty cells: all its faces are dry (zero fluxes and moments),
-            # so it stays empty, at rest and held, exactly as the full update below leaves it
-            q_out[j, i] = real(0.0)
-            mx_out[j, i] = real(0.0)
-            my_out[j, i] = real(0.0)
-            static_out[j, i] = 1
-            return
-        zx0 = zx[j, i]
-        zy0 = zy[j, i]
-        c0 = cc[j, i]
-        jac0 = jc[j, i]
-        h0 = q_in[j, i] / jac0
-        vx0 = vx[j, i]
-        vy0 = vy[j, i]
+        ii_first = ii_tid + col0
+        ii_last = ii_first + 1  # a cell per thread (CUDA)
+        if wp.static(row_loop):
+            ii_last = col0 + ncols  # a row per thread (CPU: launched with one column; row_loop)
+        for ii in range(ii_first, ii_last):
+            j = jj + G
+            i = ii + G
+            dt = real(dt_arr[member])
+            if dt == real(0.0):
+                # a step after the target time was reached (CUDA graph chunks): exactly nothing
+                q_out[j, i] = q_in[j, i]
+                mx_out[j, i] = mx_in[j, i]
+                my_out[j, i] = my_in[j, i]
+                static_out[j, i] = static_in[j, i]
+                continue
+            if (p.dry_depth > real(0.0) and q_in[j, i] == real(0.0) and q_base[j, i] == real(0.0) and q_in[j, i - 1] == real(0.0)
+                    and q_in[j, i + 1] == real(0.0) and q_in[j - 1, i] == real(0.0) and q_in[j + 1, i] == real(0.0)):
+                # an empty cell among empty cells: all its faces are dry (zero fluxes and moments),
+                # so it stays empty, at rest and held, exactly as the full update below leaves it
+                q_out[j, i] = real(0.0)
+                mx_out[j, i] = real(0.0)
+                my_out[j, i] = real(0.0)
+                static_out[j, i] = 1
+                continue
+            zx0 = zx[j, i]
+            zy0 = zy[j, i]
+            c0 = cc[j, i]
+            jac0 = jc[j, i]
+            h0 = q_in[j, i] / jac0
+            vx0 = vx[j, i]
+            vy0 = vy[j, i]
 
-        t0 = theta[j, i]
-        tw = theta[j, i - 1]
-        te = theta[j, i + 1]
-        ts = theta[j - 1, i]
-        tn = theta[j + 1, i]
-        # fluxes through the west (ii), east (ii + 1), south (jj), north (jj + 1) faces, each
-        # scaled by the draining factor of the cell its MASS flux leaves (momentum rides along)
-        th_w = drain_share(fx[0, jj, ii], tw, t0)
-        th_e = drain_share(fx[0, jj, ii + 1], t0, te)
-        th_s = drain_share(fy[0, jj, ii], ts, t0)
-        th_n = drain_share(fy[0, jj + 1, ii], t0, tn)
-        mass = (th_e * fx[0, jj, ii + 1] - th_w * fx[0, jj, ii]) * p.inv_dx
-        mass += (th_n * fy[0, jj + 1, ii] - th_s * fy[0, jj, ii]) * p.inv_dy
-        adv_x = (th_e * fx[1, jj, ii + 1] - th_w * fx[1, jj, ii]) * p.inv_dx
-        adv_x += (th_n * fy[2, jj + 1, ii] - th_s * fy[2, jj, ii]) * p.inv_dy
-        adv_y = (th_e * fx[2, jj, ii + 1] - th_w * fx[2, jj, ii]) * p.inv_dx
-        adv_y += (th_n * fy[1, jj + 1, ii] - th_s * fy[1, jj, ii]) * p.inv_dy
+            t0 = theta[j, i]
+            tw = theta[j, i - 1]
+            te = theta[j, i + 1]
+            ts = theta[j - 1, i]
+            tn = theta[j + 1, i]
+            # fluxes through the west (ii), east (ii + 1), south (jj), north (jj + 1) faces, each
+            # scaled by the draining factor of the cell its MASS flux leaves (momentum rides along)
+            th_w = drain_share(fx[0, jj, ii], tw, t0)
+            th_e = drain_share(fx[0, jj, ii + 1], t0, te)
+            th_s = drain_share(fy[0, jj, ii], ts, t0)
+            th_n = drain_share(fy[0, jj + 1, ii], t0, tn)
+            mass = (th_e * fx[0, jj, ii + 1] - th_w * fx[0, jj, ii]) * p.inv_dx
+            mass += (th_n * fy[0, jj + 1, ii] - th_s * fy[0, jj, ii]) * p.inv_dy
+            adv_x = (th_e * fx[1, jj, ii + 1] - th_w * fx[1, jj, ii]) * p.inv_dx
+            adv_x += (th_n * fy[2, jj + 1, ii] - th_s * fy[2, jj, ii]) * p.inv_dy
+            adv_y = (th_e * fx[2, jj, ii + 1] - th_w * fx[2, jj, ii]) * p.inv_dx
+            adv_y += (th_n * fy[1, jj + 1, ii] - th_s * fy[1, jj, ii]) * p.inv_dy
 
-        k_cell = p.earth_pressure
-        if wp.static(savage_hutter):
-            divergence = real(0.5) * ((vx[j, i + 1] - vx[j, i - 1]) * p.inv_dx + (vy[j + 1, i] - vy[j - 1, i]) * p.inv_dy)
-            k_cell = earth_pressure_coefficient(divergence, p)
+            k_cell = p.earth_pressure
+            if wp.static(savage_hutter):
+                divergence = real(0.5) * ((vx[j, i + 1] - vx[j, i - 1]) * p.inv_dx + (vy[j + 1, i] - vy[j - 1, i]) * p.inv_dy)
+                k_cell = earth_pressure_coefficient(divergence, p)
 
-        # pressure + gravity with the cell's own metric (well-balanced, module docstring):
-        # [K g (S_+ - S_-) / (2 c) + g hbar (b_+ - b_-)] / Delta, the cell being the left side
-        # of its plus face (components 4, 5) and the right side of its minus face (6, 7)
-        half_inv_c = real(0.5) * jac0  # = 0.5 / c0 exactly (jac0 = 1 / c0 rounded; halving is exact)
-        pg_x = k_cell * p.gravity * (fx[3, jj, ii + 1] - fx[8, jj, ii]) * half_inv_c
-        pg_x += p.gravity * real(0.5) * (fx[4, jj, ii + 1] + fx[6, jj, ii]) * (fx[5, jj, ii + 1] - fx[7, jj, ii])
-        pg_y = k_cell * p.gravity * (fy[3, jj + 1, ii] - fy[8, jj, ii]) * half_inv_c
-        pg_y += p.gravity * real(0.5) * (fy[4, jj + 1, ii] + fy[6, jj, ii]) * (fy[5, jj + 1, ii] - fy[7, jj, ii])
-        pg_x = pg_x * p.inv_dx
-        pg_y = pg_y * p.inv_dy
+            # pressure + gravity with the cell's own metric (well-balanced, module docstring):
+            # [K g (S_+ - S_-) / (2 c) + g hbar (b_+ - b_-)] / Delta, the cell being the left side
+            # of its plus face (components 4, 5) and the right side of its minus face (6, 7)
+            half_inv_c = real(0.5) * jac0  # = 0.5 / c0 exactly (jac0 = 1 / c0 rounded; halving is exact)
+            pg_x = k_cell * p.gravity * (fx[3, jj, ii + 1] - fx[8, jj, ii]) * half_inv_c
+            pg_x += p.gravity * real(0.5) * (fx[4, jj, ii + 1] + fx[6, jj, ii]) * (fx[5, jj, ii + 1] - fx[7, jj, ii])
+            pg_y = k_cell * p.gravity * (fy[3, jj + 1, ii] - fy[8, jj, ii]) * half_inv_c
+            pg_y += p.gravity * real(0.5) * (fy[4, jj + 1, ii] + fy[6, jj, ii]) * (fy[5, jj + 1, ii] - fy[7, jj, ii])
+            pg_x = pg_x * p.inv_dx
+            pg_y = pg_y * p.inv_dy
 
-        # J A (A = g^-1, MODEL §3.3): J A = c [[1 + zy^2, -zx zy], [-zx zy, 1 + zx^2]]
-        ja11 = c0 * (real(1.0) + zy0 * zy0)
-        ja12 = -c0 * (zx0 * zy0)  # zx zy first: bitwise even under x <-> y
-        ja22 = c0 * (real(1.0) + zx0 * zx0)
+            # J A (A = g^-1, MODEL §3.3): J A = c [[1 + zy^2, -zx zy], [-zx zy, 1 + zx^2]]
+            ja11 = c0 * (real(1.0) + zy0 * zy0)
+            ja12 = -c0 * (zx0 * zy0)  # zx zy first: bitwise even under x <-> y
+            ja22 = c0 * (real(1.0) + zx0 * zx0)
 
-        rhs_q = -mass
-        rhs_mx = -adv_x - (ja11 * pg_x + ja12 * pg_y)
-        rhs_my = -adv_y - (ja12 * pg_x + ja22 * pg_y)
+            rhs_q = -mass
+            rhs_mx = -adv_x - (ja11 * pg_x + ja12 * pg_y)
+            rhs_my = -adv_y - (ja12 * pg_x + ja22 * pg_y)
 
-        wet = h0 > p.dry_depth
-        normal_load = c0  # (c - kappa)^+ per unit g, MODEL §3.3 / §9 finding 16
-        if wet:
-            if wp.static(conservative_pressure):
-                # paper's pressure: + K g J A (h^2/2) grad c beyond the potential form
-                dcx = metric_gradient(cc[j, i - 1], c0, cc[j, i + 1]) * p.inv_dx
-                dcy = metric_gradient(cc[j - 1, i], c0, cc[j + 1, i]) * p.inv_dy
-                coef = k_cell * p.gravity * real(0.5) * h0 * h0
-                rhs_mx += coef * (ja11 * dcx + ja12 * dcy)
-                rhs_my += coef * (ja12 * dcx + ja22 * dcy)
-            if wp.static(use_curvature):
-                kappa = curvature_kappa(vx0, vy0, zxx[j, i], zxy[j, i], zyy[j, i], c0) / p.gravity
-                kappa_eff = wp.min(kappa, c0)
-                if p.curvature_cap > real(0.0):
-                    kappa_eff = wp.max(kappa_eff, -p.curvature_cap * c0)
-                normal_load = c0 - kappa_eff
-                # centrifugal part of J h g (c - kappa)^+ n_i; n = (-zx, -zy, 1) c
-                cf = p.gravity * jac0 * h0 * kappa_eff * c0
-                rhs_mx += cf * zx0
-                rhs_my += cf * zy0
+            wet = h0 > p.dry_depth
+            normal_load = c0  # (c - kappa)^+ per unit g, MODEL §3.3 / §9 finding 16
+            if wet:
+                if wp.static(conservative_pressure):
+                    # paper's pressure: + K g J A (h^2/2) grad c beyond the potential form
+                    dcx = metric_gradient(cc[j, i - 1], c0, cc[j, i + 1]) * p.inv_dx
+                    dcy = metric_gradient(cc[j - 1, i], c0, cc[j + 1, i]) * p.inv_dy
+                    coef = k_cell * p.gravity * real(0.5) * h0 * h0
+                    rhs_mx += coef * (ja11 * dcx + ja12 * dcy)
+                    rhs_my += coef * (ja12 * dcx + ja22 * dcy)
+                if wp.static(use_curvature):
+                    kappa = curvature_kappa(vx0, vy0, zxx[j, i], zxy[j, i], zyy[j, i], c0) / p.gravity
+                    kappa_eff = wp.min(kappa, c0)
+                    if p.curvature_cap > real(0.0):
+                        kappa_eff = wp.max(kappa_eff, -p.curvature_cap * c0)
+                    normal_load = c0 - kappa_eff
+                    # centrifugal part of J h g (c - kappa)^+ n_i; n = (-zx, -zy, 1) c
+                    cf = p.gravity * jac0 * h0 * kappa_eff * c0
+                    rhs_mx += cf * zx0
+                    rhs_my += cf * zy0
 
-        q_star = q_in[j, i] + dt * rhs_q
-        mx_star = mx_in[j, i] + dt * rhs_mx
-        my_star = my_in[j, i] + dt * rhs_my
+            q_star = q_in[j, i] + dt * rhs_q
+            mx_star = mx_in[j, i] + dt * rhs_mx
+            my_star = my_in[j, i] + dt * rhs_my
 
-        held = int(0)
-        if wp.static(granular):
-            # Coulomb friction by clipping (MODEL §5.5): stops, never reverses
-            friction = jac0 * p.tan_basal * p.gravity * h0 * wp.max(normal_load, real(0.0))
-            vz = zx0 * mx_star + zy0 * my_star
-            m2 = mx_star * mx_star + my_star * my_star + vz * vz
-            stop = dt * friction
-            factor = real(0.0)
-            if m2 > real(0.0) and stop * stop <= real(1.001) * m2:
-                # (beyond that, friction certainly stops the cell: factor 0 without the square
-                # root and division, the same result)
-                mag = wp.sqrt(m2)
-                factor = wp.max(real(0.0), real(1.0) - stop / mag)
-            if factor == real(0.0):
+            held = int(0)
+            if wp.static(granular):
+                # Coulomb friction by clipping (MODEL §5.5): stops, never reverses
+                friction = jac0 * p.tan_basal * p.gravity * h0 * wp.max(normal_load, real(0.0))
+                vz = zx0 * mx_star + zy0 * my_star
+                m2 = mx_star * mx_star + my_star * my_star + vz * vz
+                stop = dt * friction
+                factor = real(0.0)
+                if m2 > real(0.0) and stop * stop <= real(1.001) * m2:
+                    # (beyond that, friction certainly stops the cell: factor 0 without the square
+                    # root and division, the same result)
+                    mag = wp.sqrt(m2)
+                    factor = wp.max(real(0.0), real(1.0) - stop / mag)
+                if factor == real(0.0):
+                    held = 1
+                mx_star = mx_star * factor
+                my_star = my_star * factor
+            if wp.static(manning):
+                # point-implicit -J g n^2 |v| v / h^(1/3) (MODEL §10)
+                if wet:
+                    vz0 = zx0 * vx0 + zy0 * vy0
+                    speed = wp.sqrt(vx0 * vx0 + vy0 * vy0 + vz0 * vz0)
+                    damp = real(1.0) + dt * p.manning_g_n2 * speed / wp.pow(h0, real(4.0 / 3.0))
+                    mx_star = mx_star / damp
+                    my_star = my_star / damp
+            if wp.static(navier):
+                if wet:
+                    damp = real(1.0) + dt * p.navier_k / h0
+                    mx_star = mx_star / damp
+                    my_star = my_star / damp
+
+            # mass as base + w (star - base): with the weights' products rounded, RK3's 1/3, 2/3 in
+            # float32 made or lost about 3e-8 of the mass per step; the increment form is unbiased
+            q_new = q_star
+            if base_weight != real(0.0):
+                q_new = q_base[j, i] + stage_weight * (q_star - q_base[j, i])
+            mx_new = base_weight * mx_base[j, i] + stage_weight * mx_star
+            my_new = base_weight * my_base[j, i] + stage_weight * my_star
+            if wp.static(static_rule):
+                if held == 1 and static_in[j, i] == 1:
+                    # friction stopped the cell in this stage and in the one before (its input is
+                    # static): it is at rest, not at base_weight times its momentum of the step's
+                    # start, which the SSP average would keep and halve every step (RK2) without ever
+                    # reaching zero (1e-204 m/s after 700 steps in the pit of EXT-3), so the cell and
+                    # its faces never counted as held again
+                    mx_new = real(0.0)
+                    my_new = real(0.0)
+
+            if q_new < real(0.0):
+                # the draining factor leaves only round-off here: its mass is summed, and a clip beyond
+                # 1% of the dry tolerance (a real positivity failure) is counted, never silent
+                wp.atomic_add(negative_mass, slot, wp.float64(-q_new))
+                if -q_new > real(0.01) * p.dry_depth * jac0:
+                    wp.atomic_add(negative_count, slot, 1)
+                q_new = real(0.0)
+            if q_new >= p.dry_depth * jac0:
+                # max principle for the Riemann invariant |v| + 2 sqrt(K g c h): no cell exceeds the
+                # largest value of its stencil plus what gravity can add in dt, so a film drained by its
+                # neighbours cannot run away (smooth flows and fronts never reach the bound)
+                # (ghost cells are left out: their extrapolated geometry would feed the bound back)
+                bound = rs[j, i]
+                if ii > 0:
+                    bound = wp.max(bound, rs[j, i - 1])
+                if i + 1 < q_in.shape[1] - G:
+                    bound = wp.max(bound, rs[j, i + 1])
+                if jj > base:
+                    bound = wp.max(bound, rs[j - 1, i])
+                if j + 1 < end:
+                    bound = wp.max(bound, rs[j + 1, i])
+                # the cell's own invariant |v| + 2 sqrt(K g c h) may not exceed the stencil's largest
+                # gravity's along-bed pull is g sin(theta) = g |grad z| / J; pressure and the normal
+                # (curvature) force are inside the invariant or do no work
+                bound = bound + dt * p.gravity * wp.sqrt(zx0 * zx0 + zy0 * zy0) * c0
+                bound = wp.max(real(0.0), bound - real(2.0) * wp.sqrt(p.k_speed * p.gravity * c0 * q_new / jac0))
+                vzn = zx0 * mx_new + zy0 * my_new
+                m2 = mx_new * mx_new + my_new * my_new + vzn * vzn
+                limit = bound * q_new
+                if m2 > real(0.999) * limit * limit:
+                    # near or beyond the bound; elsewhere the speed is clearly below it and the square
+                    # root and division of the exact test are skipped (the same result; 12 % of this
+                    # kernel's time: they ended its longest chain of dependent operations)
+                    speed_new = wp.sqrt(m2) / q_new
+                    if speed_new > bound:
+                        mx_new = mx_new * (bound / speed_new)
+                        my_new = my_new * (bound / speed_new)
+            if wet:
+                # a lake margin (BUG-7): only the flat-surface exemption of the reconstruction gives
+                # a cell a face depth beyond twice its own depth (otherwise the two face depths of a
+                # direction average to h), and there the cell is partially wet: its surface is the
+                # lake's, to the flatness tolerance, so it is at rest along that direction.  Its
+                # pressure-gravity force acts through the face depth on a much smaller mass, a
+                # mode far stiffer than the CFL step resolves, so its velocity along that direction
+                # is kept at zero instead of being integrated (the lake's own cells carry the motion)
+                # A trapped cell (both faces of a direction out of reach: a puddle in a pit or a
+                # groove of the DEM) cannot move its mass along that direction either; a velocity
+                # it kept there would be driven by the curvature term alone, which acts on h, not on
+                # the face depths, and grows without bound while the cell stays put (Colima: 0.1 m
+                # puddles reaching 125 m/s in 38 s at constant depth)
+                east = fx[4, jj, ii + 1]
+                west = fx[6, jj, ii]
+                north = fy[4, jj + 1, ii]
+                south = fy[6, jj, ii]
+                margin_x = wp.max(east, west) > real(2.01) * h0
+                margin_y = wp.max(north, south) > real(2.01) * h0
+                if margin_x or (east == real(0.0) and west == real(0.0)):
+                    mx_new = real(0.0)
+                if margin_y or (north == real(0.0) and south == real(0.0)):
+                    my_new = real(0.0)
+                # a blocked face (one face of a direction out of reach, e.g. a dry neighbour whose
+                # surface stands above the cell's face level) passes no mass and, at zero face depth,
+                # no pressure: a velocity towards it would be kept, and driven, while the cell stays
+                # put; the impact is inelastic (BUG-10, found in the two-phase kernel on Colima)
+                # (obstructed: not a face that the cell's own reconstruction left dry, as at the tip of
+                # a front under a compressive limiter, where the rule stopped the Mangeney front:
+                # L1 29x the paper's with MC; docs/ACCURACY.md, fourth session)
+                # (only the face the velocity points to is tested: its neighbour's depth costs a division)
+                if mx_new > real(0.0):
+                    if obstructed(east, fx[5, jj, ii + 1], d_east[j, i], d_west[j, i + 1], q_in[j, i + 1] / jc[j, i + 1], p.dry_depth):
+                        mx_new = real(0.0)
+                elif mx_new < real(0.0):
+                    if obstructed(west, fx[7, jj, ii], d_west[j, i], d_east[j, i - 1], q_in[j, i - 1] / jc[j, i - 1], p.dry_depth):
+                        mx_new = real(0.0)
+                if my_new > real(0.0):
+                    if obstructed(north, fy[5, jj + 1, ii], d_north[j, i], d_south[j + 1, i], q_in[j + 1, i] / jc[j + 1, i], p.dry_depth):
+                        my_new = real(0.0)
+                elif my_new < real(0.0):
+                    if obstructed(south, fy[7, jj, ii], d_south[j, i], d_north[j - 1, i], q_in[j - 1, i] / jc[j - 1, i], p.dry_depth):
+                        my_new = real(0.0)
+            if q_new < p.dry_depth * jac0:
+                mx_new = real(0.0)
+                my_new = real(0.0)
                 held = 1
-            mx_star = mx_star * factor
-            my_star = my_star * factor
-        if wp.static(manning):
-            # point-implicit -J g n^2 |v| v / h^(1/3) (MODEL §10)
-            if wet:
-                vz0 = zx0 * vx0 + zy0 * vy0
-                speed = wp.sqrt(vx0 * vx0 + vy0 * vy0 + vz0 * vz0)
-                damp = real(1.0) + dt * p.manning_g_n2 * speed / wp.pow(h0, real(4.0 / 3.0))
-                mx_star = mx_star / damp
-                my_star = my_star / damp
-        if wp.static(navier):
-            if wet:
-                damp = real(1.0) + dt * p.navier_k / h0
-                mx_star = mx_star / damp
-                my_star = my_star / damp
-
-        # mass as base + w (star - base): with the weights' products rounded, RK3's 1/3, 2/3 in
-        # float32 made or lost about 3e-8 of the mass per step; the increment form is unbiased
-        q_new = q_star
-        if base_weight != real(0.0):
-            q_new = q_base[j, i] + stage_weight * (q_star - q_base[j, i])
-        mx_new = base_weight * mx_base[j, i] + stage_weight * mx_star
-        my_new = base_weight * my_base[j, i] + stage_weight * my_star
-        if wp.static(static_rule):
-            if held == 1 and static_in[j, i] == 1:
-                # friction stopped the cell in this stage and in the one before (its input is
-                # static): it is at rest, not at base_weight times its momentum of the step's
-                # start, which the SSP average would keep and halve every step (RK2) without ever
-                # reaching zero (1e-204 m/s after 700 steps in the pit of EXT-3), so the cell and
-                # its faces never counted as held again
-                mx_new = real(0.0)
-                my_new = real(0.0)
-
-        if q_new < real(0.0):
-            # the draining factor leaves only round-off here: its mass is summed, and a clip beyond
-            # 1% of the dry tolerance (a real positivity failure) is counted, never silent
-            wp.atomic_add(negative_mass, slot, wp.float64(-q_new))
-            if -q_new > real(0.01) * p.dry_depth * jac0:
-                wp.atomic_add(negative_count, slot, 1)
-            q_new = real(0.0)
-        if q_new >= p.dry_depth * jac0:
-            # max principle for the Riemann invariant |v| + 2 sqrt(K g c h): no cell exceeds the
-            # largest value of its stencil plus what gravity can add in dt, so a film drained by its
-            # neighbours cannot run away (smooth flows and fronts never reach the bound)
-            # (ghost cells are left out: their extrapolated geometry would feed the bound back)
-            bound = rs[j, i]
-            if ii > 0:
-                bound = wp.max(bound, rs[j, i - 1])
-            if i + 1 < q_in.shape[1] - G:
-                bound = wp.max(bound, rs[j, i + 1])
-            if jj > base:
-                bound = wp.max(bound, rs[j - 1, i])
-            if j + 1 < end:
-                bound = wp.max(bound, rs[j + 1, i])
-            # the cell's own invariant |v| + 2 sqrt(K g c h) may not exceed the stencil's largest
-            # gravity's along-bed pull is g sin(theta) = g |grad z| / J; pressure and the normal
-            # (curvature) force are inside the invariant or do no work
-            bound = bound + dt * p.gravity * wp.sqrt(zx0 * zx0 + zy0 * zy0) * c0
-            bound = wp.max(real(0.0), bound - real(2.0) * wp.sqrt(p.k_speed * p.gravity * c0 * q_new / jac0))
-            vzn = zx0 * mx_new + zy0 * my_new
-            m2 = mx_new * mx_new + my_new * my_new + vzn * vzn
-            limit = bound * q_new
-            if m2 > real(0.999) * limit * limit:
-                # near or beyond the bound; elsewhere the speed is clearly below it and the square
-                # root and division of the exact test are skipped (the same result; 12 % of this
-                # kernel's time: they ended its longest chain of dependent operations)
-                speed_new = wp.sqrt(m2) / q_new
-                if speed_new > bound:
-                    mx_new = mx_new * (bound / speed_new)
-                    my_new = my_new * (bound / speed_new)
-        if wet:
-            # a lake margin (BUG-7): only the flat-surface exemption of the reconstruction gives
-            # a cell a face depth beyond twice its own depth (otherwise the two face depths of a
-            # direction average to h), and there the cell is partially wet: its surface is the
-            # lake's, to the flatness tolerance, so it is at rest along that direction.  Its
-            # pressure-gravity force acts through the face depth on a much smaller mass, a
-            # mode far stiffer than the CFL step resolves, so its velocity along that direction
-            # is kept at zero instead of being integrated (the lake's own cells carry the motion)
-            # A trapped cell (both faces of a direction out of reach: a puddle in a pit or a
-            # groove of the DEM) cannot move its mass along that direction either; a velocity
-            # it kept there would be driven by the curvature term alone, which acts on h, not on
-            # the face depths, and grows without bound while the cell stays put (Colima: 0.1 m
-            # puddles reaching 125 m/s in 38 s at constant depth)
-            east = fx[4, jj, ii + 1]
-            west = fx[6, jj, ii]
-            north = fy[4, jj + 1, ii]
-            south = fy[6, jj, ii]
-            margin_x = wp.max(east, west) > real(2.01) * h0
-            margin_y = wp.max(north, south) > real(2.01) * h0
-            if margin_x or (east == real(0.0) and west == real(0.0)):
-                mx_new = real(0.0)
-            if margin_y or (north == real(0.0) and south == real(0.0)):
-                my_new = real(0.0)
-            # a blocked face (one face of a direction out of reach, e.g. a dry neighbour whose
-            # surface stands above the cell's face level) passes no mass and, at zero face depth,
-            # no pressure: a velocity towards it would be kept, and driven, while the cell stays
-            # put; the impact is inelastic (BUG-10, found in the two-phase kernel on Colima)
-            # (obstructed: not a face that the cell's own reconstruction left dry, as at the tip of
-            # a front under a compressive limiter, where the rule stopped the Mangeney front:
-            # L1 29x the paper's with MC; docs/ACCURACY.md, fourth session)
-            # (only the face the velocity points to is tested: its neighbour's depth costs a division)
-            if mx_new > real(0.0):
-                if obstructed(east, fx[5, jj, ii + 1], d_east[j, i], d_west[j, i + 1], q_in[j, i + 1] / jc[j, i + 1], p.dry_depth):
-                    mx_new = real(0.0)
-            elif mx_new < real(0.0):
-                if obstructed(west, fx[7, jj, ii], d_west[j, i], d_east[j, i - 1], q_in[j, i - 1] / jc[j, i - 1], p.dry_depth):
-                    mx_new = real(0.0)
-            if my_new > real(0.0):
-                if obstructed(north, fy[5, jj + 1, ii], d_north[j, i], d_south[j + 1, i], q_in[j + 1, i] / jc[j + 1, i], p.dry_depth):
-                    my_new = real(0.0)
-            elif my_new < real(0.0):
-                if obstructed(south, fy[7, jj, ii], d_south[j, i], d_north[j - 1, i], q_in[j - 1, i] / jc[j - 1, i], p.dry_depth):
-                    my_new = real(0.0)
-        if q_new < p.dry_depth * jac0:
-            mx_new = real(0.0)
-            my_new = real(0.0)
-            held = 1
-        # a thin layer (dry depth <= h < desingularisation depth) stores m = q v as computed: its
-        # speed is bounded above by the Riemann-invariant max principle, and desingularised_velocity
-        # loads it back as v = m / q, so the reset m := q v_des (MODEL §5.4) is the identity here
-        # instead of damping the layer by v_des / v every stage (EXT-6; the film cannot hoard a
-        # momentum its fluxes never see: they see exactly m / q)
-        is_static = int(0)
-        if held == 1 and mx_new == real(0.0) and my_new == real(0.0):
-            is_static = 1
-        q_out[j, i] = q_new
-        mx_out[j, i] = mx_new
-        my_out[j, i] = my_new
-        static_out[j, i] = is_static
-        if with_speed == 1:
-            h_new = q_new / jac0
-            vxn = desingularised_velocity(h_new, mx_new / jac0, p)
-            vyn = desingularised_velocity(h_new, my_new / jac0, p)
-            wp.atomic_max(speed_max, slot, cell_speed_of(h_new, vxn, vyn, zx0, zy0, c0, wp.sqrt(zx0 * zx0 + zy0 * zy0) * c0, p))
+            # a thin layer (dry depth <= h < desingularisation depth) stores m = q v as computed: its
+            # speed is bounded above by the Riemann-invariant max principle, and desingularised_velocity
+            # loads it back as v = m / q, so the reset m := q v_des (MODEL §5.4) is the identity here
+            # instead of damping the layer by v_des / v every stage (EXT-6; the film cannot hoard a
+            # momentum its fluxes never see: they see exactly m / q)
+            is_static = int(0)
+            if held == 1 and mx_new == real(0.0) and my_new == real(0.0):
+                is_static = 1
+            q_out[j, i] = q_new
+            mx_out[j, i] = mx_new
+            my_out[j, i] = my_new
+            static_out[j, i] = is_static
+            if with_speed == 1:
+                h_new = q_new / jac0
+                vxn = desingularised_velocity(h_new, mx_new / jac0, p)
+                vyn = desingularised_velocity(h_new, my_new / jac0, p)
+                wp.atomic_max(speed_max, slot, cell_speed_of(h_new, vxn, vyn, zx0, zy0, c0, wp.sqrt(zx0 * zx0 + zy0 * zy0) * c0, p))
 
     @wp.kernel(module=module)
     def initial_speed(
@@ -1226,7 +1254,7 @@ def _build(opt: SinglePhaseOptions):
         my[jg, i] = my_ghost
         static_flags[jg, i] = static_flags[jsrc, i]
 
-    return _Kernels(real=real, Params=Params, Batch=Batch, cell_metrics=cell_metrics, primitives=primitives,
+    return _Kernels(real=real, Params=Params, Batch=Batch, row_loop=row_loop, cell_metrics=cell_metrics, primitives=primitives,
                     face_x=face_x, face_y=face_y, drain=drain, update=update,
                     initial_speed=initial_speed, accumulate_maxima=accumulate_maxima, wet_bounds=wet_bounds,
                     fill_ghosts_x=fill_ghosts_x, fill_ghosts_y=fill_ghosts_y)
@@ -1237,6 +1265,7 @@ class _Kernels:
     real: object
     Params: object
     Batch: object  # None unless options.batched
+    row_loop: bool  # per-cell kernels launched with a thread per row (build_single_phase)
     cell_metrics: object
     primitives: object
     face_x: object

@@ -365,7 +365,7 @@ class SinglePhaseSolver:
         self.boundaries = boundaries
         self.integrator = integrator
         self.device = wp.get_device(device)
-        self.kernels = build_single_phase(options)
+        self.kernels = build_single_phase(options, row_loop=self.device.is_cpu)
         self.real = self.kernels.real
         self.np_real = np.float64 if options.precision == "float64" else np.float32
         z = np.asarray(z, dtype=np.float64)
@@ -604,6 +604,8 @@ class SinglePhaseSolver:
         r0, r1, c0, c1 = region
         self._phase([self._clock_launch()])
         dim = self._launch_dim
+        # per-cell kernels: a thread per cell, or per row where they loop over the columns (CPU)
+        cells = (lambda rows, cols: dim(rows, 1)) if k.row_loop else dim
         arg = self._kernel_arg
         stages = RK_STAGES[self.integrator]
         plan = [(0, 0, 1), (1, 0, 0)] if self.integrator == "rk2" else [(0, 0, 1), (1, 0, 2), (2, 0, 0)]
@@ -617,26 +619,26 @@ class SinglePhaseSolver:
         for n, ((a, b), (src, base, dst)) in enumerate(zip(stages, plan)):
             last = n == len(stages) - 1
             bi, bb, bo = self._buffers[src], self._buffers[base], self._buffers[dst]
-            self._phase([(k.primitives, dim(e1 - e0 + 4, pc1 - pc0), [
+            self._phase([(k.primitives, cells(e1 - e0 + 4, pc1 - pc0), [
                 bi["q"], bi["mx"], bi["my"], g["zx"], g["zy"], g["c"], g["jac"], arg,
-                pv["vx"], pv["vy"], pv["r"], e0 + GHOST - 2, pc0]) for e0, e1 in halos])
-            self._phase([(k.face_x, dim(e1 - e0, c1 - c0 + 1), [
+                pv["vx"], pv["vy"], pv["r"], e0 + GHOST - 2, pc0, pc1 - pc0]) for e0, e1 in halos])
+            self._phase([(k.face_x, cells(e1 - e0, c1 - c0 + 1), [
                 bi["q"], pv["vx"], pv["vy"], self._static[src], g["c"], g["jac"], g["ann_x"], g["d_west"],
-                g["d_east"], arg, self.faces_x, e0, c0]) for e0, e1 in halos], follows=True)
-            self._phase([(k.face_y, dim(e1 - e0 + 1, c1 - c0), [
+                g["d_east"], arg, self.faces_x, e0, c0, c1 - c0 + 1]) for e0, e1 in halos], follows=True)
+            self._phase([(k.face_y, cells(e1 - e0 + 1, c1 - c0), [
                 bi["q"], pv["vx"], pv["vy"], self._static[src], g["c"], g["jac"], g["ann_y"], g["d_south"],
-                g["d_north"], arg, self.faces_y, e0, c0]) for e0, e1 in halos], follows=True)
-            self._phase([(k.drain, dim(e1 - e0, c1 - c0), [
-                bi["q"], self.faces_x, self.faces_y, self.dt_arr, arg, self.theta, e0, c0])
+                g["d_north"], arg, self.faces_y, e0, c0, c1 - c0]) for e0, e1 in halos], follows=True)
+            self._phase([(k.drain, cells(e1 - e0, c1 - c0), [
+                bi["q"], self.faces_x, self.faces_y, self.dt_arr, arg, self.theta, e0, c0, c1 - c0])
                 for e0, e1 in halos], follows=True)
-            self._phase([(k.update, dim(b1 - b0, c1 - c0), [
+            self._phase([(k.update, cells(b1 - b0, c1 - c0), [
                 bi["q"], bi["mx"], bi["my"], self._static[src], bb["q"], bb["mx"], bb["my"],
                 self.faces_x, self.faces_y, self.theta,
                 g["zx"], g["zy"], g["zxx"], g["zxy"], g["zyy"], g["d_west"], g["d_east"], g["d_south"], g["d_north"],
                 g["c"], g["jac"], pv["vx"], pv["vy"], pv["r"],
                 self.dt_arr, self.real(a), self.real(b), arg,
                 bo["q"], bo["mx"], bo["my"], self._static[dst],
-                self.speed_max, int(last), self.negative_count, self.negative_mass, b0, c0, slot])
+                self.speed_max, int(last), self.negative_count, self.negative_mass, b0, c0, c1 - c0, slot])
                 for slot, (b0, b1) in zip(range(0, REDUCTION_SLOTS, SLOT_STRIDE), bands)], follows=True)
             self._fill_ghosts(dst, bands)
         if self.max_depth is not None:
