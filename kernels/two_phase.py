@@ -125,14 +125,17 @@ def face_components(options: TwoPhaseOptions) -> tuple[str, ...]:
 _CACHE: dict[TwoPhaseOptions, object] = {}
 
 
-def build_two_phase(options: TwoPhaseOptions):
-    """Return (and cache per process) the kernels specialised for ``options``."""
-    if options not in _CACHE:
-        _CACHE[options] = _build(options)
-    return _CACHE[options]
+def build_two_phase(options: TwoPhaseOptions, row_loop: bool = False):
+    """Return (and cache per process) the kernels specialised for ``options``; ``row_loop``
+    (CPU): the per-cell kernels run a thread per row looping over its ``ncols`` columns
+    (single_phase.build_single_phase)."""
+    key = (options, bool(row_loop))
+    if key not in _CACHE:
+        _CACHE[key] = _build(options, bool(row_loop))
+    return _CACHE[key]
 
 
-def _build(opt: TwoPhaseOptions):
+def _build(opt: TwoPhaseOptions, row_loop: bool):
     real = wp.float64 if opt.precision == "float64" else wp.float32
     pore = opt.pore_pressure
     hypo = opt.hypoplasticity
@@ -149,7 +152,7 @@ def _build(opt: TwoPhaseOptions):
     admissible = opt.admissible_stress and opt.hypoplasticity
     blocked_rule = opt.blocked_face_rule
     G = GHOST
-    module = "warpflow_two_phase_" + hashlib.sha1(repr(opt).encode()).hexdigest()[:12]
+    module = "warpflow_two_phase_" + hashlib.sha1(repr((opt, row_loop)).encode()).hexdigest()[:12]
     # forward only: no adjoint code (a cold compile takes half the time or less)
     wp.get_module(module).options["enable_backward"] = False
     limited = make_limiter(real, opt.limiter, opt.theta, module=module)
@@ -959,7 +962,7 @@ def _build(opt: TwoPhaseOptions):
 
     @wp.kernel(module=module)
     def primitives(state: wp.array3d(dtype=real), zx: wp.array2d(dtype=real), zy: wp.array2d(dtype=real),
-                   p: Params, prim: wp.array3d(dtype=real), row0: int, col0: int):
+                   p: Params, prim: wp.array3d(dtype=real), row0: int, col0: int, ncols: int):
         """Per stage, every cell the stage's stencils read (padded rows and columns from ``row0``,
         ``col0``): its primitives (`load_cell`) and Riemann invariant, computed once instead of in
         each of the eight face stencils (four along the normal, four tangential neighbours for
@@ -967,11 +970,15 @@ def _build(opt: TwoPhaseOptions):
         cell, so all readers see the same value)."""
         j, i = wp.tid()
         row = j + row0
-        col = i + col0
-        cell = load_cell(state, zx, zy, row, col, p)
-        for k in range(NSTORED):
-            prim[k, row, col] = cell[STORED[k]]
-        prim[P_RIEMANN, row, col] = riemann_speed(cell, p)
+        col_first = i + col0
+        col_last = col_first + 1  # a cell per thread (CUDA)
+        if wp.static(row_loop):
+            col_last = col0 + ncols  # a row per thread (CPU: launched with one column; row_loop)
+        for col in range(col_first, col_last):
+            cell = load_cell(state, zx, zy, row, col, p)
+            for k in range(NSTORED):
+                prim[k, row, col] = cell[STORED[k]]
+            prim[P_RIEMANN, row, col] = riemann_speed(cell, p)
 
     @wp.func(module=module)
     def read_cell(prim: wp.array3d(dtype=real), row: int, col: int) -> vecC:
@@ -990,68 +997,72 @@ def _build(opt: TwoPhaseOptions):
         def face(state: wp.array3d(dtype=real), prim: wp.array3d(dtype=real), static_flags: wp.array2d(dtype=wp.int32),
                  zx: wp.array2d(dtype=real), zy: wp.array2d(dtype=real),
                  d_minus: wp.array2d(dtype=real), d_plus: wp.array2d(dtype=real),
-                 p: Params, faces: wp.array3d(dtype=real), row0: int, col0: int):
+                 p: Params, faces: wp.array3d(dtype=real), row0: int, col0: int, ncols: int):
             """Faces between cells k-1 and k along the normal (k = 0..n) of one interior line."""
-            j, i = wp.tid()
+            j, i_tid = wp.tid()
             j += row0
-            i += col0
-            row = j + G - 2 * DR
-            col = i + G - 2 * DC
-            inv_dn = p.inv_dx
-            inv_dt = p.inv_dy
-            if wp.static(not normal_x):
-                inv_dn = p.inv_dy
-                inv_dt = p.inv_dx
-            if prim[P_H, row + DR, col + DC] <= p.dry_depth and prim[P_H, row + 2 * DR, col + 2 * DC] <= p.dry_depth:
-                # both cells dry (side_state's test): no face depths on either side, so every
-                # flux, moment and face value is exactly zero (the effective beds only ever
-                # multiply those depths); most faces of a box around a flow are such faces
+            i_first = i_tid + col0
+            i_last = i_first + 1  # a cell per thread (CUDA)
+            if wp.static(row_loop):
+                i_last = col0 + ncols  # a row per thread (CPU: launched with one column; row_loop)
+            for i in range(i_first, i_last):
+                row = j + G - 2 * DR
+                col = i + G - 2 * DC
+                inv_dn = p.inv_dx
+                inv_dt = p.inv_dy
+                if wp.static(not normal_x):
+                    inv_dn = p.inv_dy
+                    inv_dt = p.inv_dx
+                if prim[P_H, row + DR, col + DC] <= p.dry_depth and prim[P_H, row + 2 * DR, col + 2 * DC] <= p.dry_depth:
+                    # both cells dry (side_state's test): no face depths on either side, so every
+                    # flux, moment and face value is exactly zero (the effective beds only ever
+                    # multiply those depths); most faces of a box around a flow are such faces
+                    for k in range(NFACE):
+                        faces[k, j, i] = real(0.0)
+                    continue
+                cell0 = orient(read_cell(prim, row, col))
+                cell1 = orient(read_cell(prim, row + DR, col + DC))
+                cell2 = orient(read_cell(prim, row + 2 * DR, col + 2 * DC))
+                cell3 = orient(read_cell(prim, row + 3 * DR, col + 3 * DC))
+                dm = vec4(d_minus[row, col], d_minus[row + DR, col + DC], d_minus[row + 2 * DR, col + 2 * DC],
+                          d_minus[row + 3 * DR, col + 3 * DC])
+                dp = vec4(d_plus[row, col], d_plus[row + DR, col + DC], d_plus[row + 2 * DR, col + 2 * DC],
+                          d_plus[row + 3 * DR, col + 3 * DC])
+                # fluid velocities of the tangential neighbours of cells 1 and 2 (viscous stress)
+                r1 = row + DR
+                k1 = col + DC
+                r2 = row + 2 * DR
+                k2 = col + 2 * DC
+                u1p = orient(read_cell(prim, r1 + DC, k1 + DR))
+                u1m = orient(read_cell(prim, r1 - DC, k1 - DR))
+                u2p = orient(read_cell(prim, r2 + DC, k2 + DR))
+                u2m = orient(read_cell(prim, r2 - DC, k2 - DR))
+                vis_n = vec4(u1p[C_VFN], u1m[C_VFN], u2p[C_VFN], u2m[C_VFN])
+                vis_t = vec4(u1p[C_VFT], u1m[C_VFT], u2p[C_VFT], u2m[C_VFT])
+                out = face_from_stencil(cell0, cell1, cell2, cell3, dm, dp, vis_n, vis_t,
+                                        static_flags[r1, k1] * static_flags[r2, k2], inv_dn, inv_dt, p)
+                if wp.static(normal_x):
+                    wall = (i == 0 and p.walls[0] == 1) or (i == p.nx and p.walls[1] == 1)
+                else:
+                    wall = (j == 0 and p.walls[2] == 1) or (j == p.ny and p.walls[3] == 1)
+                if wall:
+                    # a wall is impermeable: no phase mass and no tracer crosses it, even where the
+                    # linearly extrapolated ghost bed makes the mirrored states differ slightly
+                    out = impermeable(out)
+                inflow = real(0.0)
+                if wp.static(normal_x):
+                    if i == 0 and p.walls[0] == 0:
+                        inflow = real(1.0)
+                    if i == p.nx and p.walls[1] == 0:
+                        inflow = real(-1.0)
+                else:
+                    if j == 0 and p.walls[2] == 0:
+                        inflow = real(1.0)
+                    if j == p.ny and p.walls[3] == 0:
+                        inflow = real(-1.0)
+                out = outflow_only(out, inflow)
                 for k in range(NFACE):
-                    faces[k, j, i] = real(0.0)
-                return
-            cell0 = orient(read_cell(prim, row, col))
-            cell1 = orient(read_cell(prim, row + DR, col + DC))
-            cell2 = orient(read_cell(prim, row + 2 * DR, col + 2 * DC))
-            cell3 = orient(read_cell(prim, row + 3 * DR, col + 3 * DC))
-            dm = vec4(d_minus[row, col], d_minus[row + DR, col + DC], d_minus[row + 2 * DR, col + 2 * DC],
-                      d_minus[row + 3 * DR, col + 3 * DC])
-            dp = vec4(d_plus[row, col], d_plus[row + DR, col + DC], d_plus[row + 2 * DR, col + 2 * DC],
-                      d_plus[row + 3 * DR, col + 3 * DC])
-            # fluid velocities of the tangential neighbours of cells 1 and 2 (viscous stress)
-            r1 = row + DR
-            k1 = col + DC
-            r2 = row + 2 * DR
-            k2 = col + 2 * DC
-            u1p = orient(read_cell(prim, r1 + DC, k1 + DR))
-            u1m = orient(read_cell(prim, r1 - DC, k1 - DR))
-            u2p = orient(read_cell(prim, r2 + DC, k2 + DR))
-            u2m = orient(read_cell(prim, r2 - DC, k2 - DR))
-            vis_n = vec4(u1p[C_VFN], u1m[C_VFN], u2p[C_VFN], u2m[C_VFN])
-            vis_t = vec4(u1p[C_VFT], u1m[C_VFT], u2p[C_VFT], u2m[C_VFT])
-            out = face_from_stencil(cell0, cell1, cell2, cell3, dm, dp, vis_n, vis_t,
-                                    static_flags[r1, k1] * static_flags[r2, k2], inv_dn, inv_dt, p)
-            if wp.static(normal_x):
-                wall = (i == 0 and p.walls[0] == 1) or (i == p.nx and p.walls[1] == 1)
-            else:
-                wall = (j == 0 and p.walls[2] == 1) or (j == p.ny and p.walls[3] == 1)
-            if wall:
-                # a wall is impermeable: no phase mass and no tracer crosses it, even where the
-                # linearly extrapolated ghost bed makes the mirrored states differ slightly
-                out = impermeable(out)
-            inflow = real(0.0)
-            if wp.static(normal_x):
-                if i == 0 and p.walls[0] == 0:
-                    inflow = real(1.0)
-                if i == p.nx and p.walls[1] == 0:
-                    inflow = real(-1.0)
-            else:
-                if j == 0 and p.walls[2] == 0:
-                    inflow = real(1.0)
-                if j == p.ny and p.walls[3] == 0:
-                    inflow = real(-1.0)
-            out = outflow_only(out, inflow)
-            for k in range(NFACE):
-                faces[k, j, i] = out[k]
+                    faces[k, j, i] = out[k]
 
         return wp.kernel(face, name="face_x" if normal_x else "face_y", module=module)
 
@@ -1063,23 +1074,27 @@ def _build(opt: TwoPhaseOptions):
     @wp.kernel(module=module)
     def drain(state: wp.array3d(dtype=real), fx: wp.array3d(dtype=real), fy: wp.array3d(dtype=real),
               dt_arr: wp.array(dtype=wp.float64), p: Params, theta: wp.array3d(dtype=real),
-              row0: int, col0: int):
+              row0: int, col0: int, ncols: int):
         """Draining factors per phase (Bollermann, Chen, Kurganov & Noelle 2013): the share of each
         outgoing phase-mass flux a cell can pay this sub-step, so no phase mass turns negative."""
-        j, i = wp.tid()
+        j, i_tid = wp.tid()
         j += row0
-        i += col0
-        dt = real(dt_arr[0]) * p.inv_time_scale
-        for phase in range(2):
-            k = K_MS + phase
-            out = (wp.max(fx[k, j, i + 1], real(0.0)) + wp.max(-fx[k, j, i], real(0.0))) * p.inv_dx
-            out += (wp.max(fy[k, j + 1, i], real(0.0)) + wp.max(-fy[k, j, i], real(0.0))) * p.inv_dy
-            demand = dt * out
-            available = state[F_QS + phase, j + G, i + G]
-            factor = real(1.0)
-            if demand > available:
-                factor = available / demand
-            theta[phase, j + G, i + G] = factor
+        i_first = i_tid + col0
+        i_last = i_first + 1  # a cell per thread (CUDA)
+        if wp.static(row_loop):
+            i_last = col0 + ncols  # a row per thread (CPU: launched with one column; row_loop)
+        for i in range(i_first, i_last):
+            dt = real(dt_arr[0]) * p.inv_time_scale
+            for phase in range(2):
+                k = K_MS + phase
+                out = (wp.max(fx[k, j, i + 1], real(0.0)) + wp.max(-fx[k, j, i], real(0.0))) * p.inv_dx
+                out += (wp.max(fy[k, j + 1, i], real(0.0)) + wp.max(-fy[k, j, i], real(0.0))) * p.inv_dy
+                demand = dt * out
+                available = state[F_QS + phase, j + G, i + G]
+                factor = real(1.0)
+                if demand > available:
+                    factor = available / demand
+                theta[phase, j + G, i + G] = factor
 
     @wp.func(module=module)
     def drained(flux: real, mass_flux: real, theta_minus_side: real, theta_plus_side: real) -> real:
@@ -1184,409 +1199,413 @@ def _build(opt: TwoPhaseOptions):
         state_out: wp.array3d(dtype=real), static_out: wp.array2d(dtype=wp.int32),
         speed_max: wp.array(dtype=real), last_stage: int,
         negative_count: wp.array(dtype=wp.int32), negative_mass: wp.array(dtype=wp.float64),
-        max_solid_fraction: wp.array(dtype=real), row0: int, col0: int, slot: int,
+        max_solid_fraction: wp.array(dtype=real), row0: int, col0: int, ncols: int, slot: int,
     ):
         """One Euler sub-step U* = U_in + dt L(U_in) with the implicit and clipped terms, then
         U_out = base_weight U_base + stage_weight U* (SSP Runge-Kutta, MODEL §5.4, §5.7).
 
         Reductions go to element ``slot`` of their arrays (one per band of rows, as single_phase)."""
-        jj, ii = wp.tid()
+        jj, ii_tid = wp.tid()
         jj += row0
-        ii += col0
-        j = jj + G
-        i = ii + G
-        dt = real(dt_arr[0]) * p.inv_time_scale
-        if dt == real(0.0):
-            # a step after the target time was reached (CUDA graph chunks): exactly nothing
-            for f in range(NFIELDS):
-                state_out[f, j, i] = state_in[f, j, i]
-            static_out[j, i] = static_in[j, i]
-            return
-        if (p.dry_depth > real(0.0) and empty_cell(state_in, j, i) and empty_cell(state_base, j, i)
-                and empty_cell(state_in, j, i - 1) and empty_cell(state_in, j, i + 1)
-                and empty_cell(state_in, j - 1, i) and empty_cell(state_in, j + 1, i)):
-            # an empty cell among empty cells: all its faces are dry (zero fluxes and face
-            # values), so it stays empty, at rest and static, exactly as the update below leaves it
-            for f in range(NFIELDS):
-                state_out[f, j, i] = real(0.0)
-            static_out[j, i] = 1
-            return
-        zx0 = zx[j, i]
-        zy0 = zy[j, i]
-        c0 = normal_c(zx0, zy0)
-        jac0 = real(1.0) / c0
-        cell = read_cell(prim, j, i)
-        h0 = cell[C_H]
-        nus = cell[C_NU]
-        qs_in = state_in[F_QS, j, i]
-        qf_in = state_in[F_QF, j, i]
-        nuf = real(0.0)
-        if qs_in + qf_in > real(0.0):
-            nuf = qf_in / (qs_in + qf_in)
-        vsx = cell[C_VSN]
-        vsy = cell[C_VST]
-        vfx = cell[C_VFN]
-        vfy = cell[C_VFT]
-        e0 = cell[C_E]
-        rho = p.r * nus + nuf
+        ii_first = ii_tid + col0
+        ii_last = ii_first + 1  # a cell per thread (CUDA)
+        if wp.static(row_loop):
+            ii_last = col0 + ncols  # a row per thread (CPU: launched with one column; row_loop)
+        for ii in range(ii_first, ii_last):
+            j = jj + G
+            i = ii + G
+            dt = real(dt_arr[0]) * p.inv_time_scale
+            if dt == real(0.0):
+                # a step after the target time was reached (CUDA graph chunks): exactly nothing
+                for f in range(NFIELDS):
+                    state_out[f, j, i] = state_in[f, j, i]
+                static_out[j, i] = static_in[j, i]
+                continue
+            if (p.dry_depth > real(0.0) and empty_cell(state_in, j, i) and empty_cell(state_base, j, i)
+                    and empty_cell(state_in, j, i - 1) and empty_cell(state_in, j, i + 1)
+                    and empty_cell(state_in, j - 1, i) and empty_cell(state_in, j + 1, i)):
+                # an empty cell among empty cells: all its faces are dry (zero fluxes and face
+                # values), so it stays empty, at rest and static, exactly as the update below leaves it
+                for f in range(NFIELDS):
+                    state_out[f, j, i] = real(0.0)
+                static_out[j, i] = 1
+                continue
+            zx0 = zx[j, i]
+            zy0 = zy[j, i]
+            c0 = normal_c(zx0, zy0)
+            jac0 = real(1.0) / c0
+            cell = read_cell(prim, j, i)
+            h0 = cell[C_H]
+            nus = cell[C_NU]
+            qs_in = state_in[F_QS, j, i]
+            qf_in = state_in[F_QF, j, i]
+            nuf = real(0.0)
+            if qs_in + qf_in > real(0.0):
+                nuf = qf_in / (qs_in + qf_in)
+            vsx = cell[C_VSN]
+            vsy = cell[C_VST]
+            vfx = cell[C_VFN]
+            vfy = cell[C_VFT]
+            e0 = cell[C_E]
+            rho = p.r * nus + nuf
 
-        # ---- fluxes (each phase drained by its own factor)
-        rhs_qs = -flux_divergence(fx, fy, K_MS, K_MS, theta, 0, jj, ii, p)
-        rhs_qf = -flux_divergence(fx, fy, K_MF, K_MF, theta, 1, jj, ii, p)
-        rhs_msx = -flux_divergence(fx, fy, K_SN, K_ST, theta, 0, jj, ii, p)
-        rhs_msy = -flux_divergence(fx, fy, K_ST, K_SN, theta, 0, jj, ii, p)
-        rhs_mfx = -flux_divergence(fx, fy, K_FN, K_FT, theta, 1, jj, ii, p)
-        rhs_mfy = -flux_divergence(fx, fy, K_FT, K_FN, theta, 1, jj, ii, p)
+            # ---- fluxes (each phase drained by its own factor)
+            rhs_qs = -flux_divergence(fx, fy, K_MS, K_MS, theta, 0, jj, ii, p)
+            rhs_qf = -flux_divergence(fx, fy, K_MF, K_MF, theta, 1, jj, ii, p)
+            rhs_msx = -flux_divergence(fx, fy, K_SN, K_ST, theta, 0, jj, ii, p)
+            rhs_msy = -flux_divergence(fx, fy, K_ST, K_SN, theta, 0, jj, ii, p)
+            rhs_mfx = -flux_divergence(fx, fy, K_FN, K_FT, theta, 1, jj, ii, p)
+            rhs_mfy = -flux_divergence(fx, fy, K_FT, K_FN, theta, 1, jj, ii, p)
 
-        # ---- mixture hydrostatic pressure + gravity, cell-own metric (single_phase.update):
-        # [(S_+ - S_-)/(2 c) + hbar (b_+ - b_-)] / Delta, the cell being the left side of its
-        # plus face and the right side of its minus face
-        half_inv_c = real(0.5) / c0
-        pg_x = (fx[K_S, jj, ii + 1] - fx[K_SR, jj, ii]) * half_inv_c
-        pg_x += real(0.5) * (fx[K_HL, jj, ii + 1] + fx[K_HR, jj, ii]) * (fx[K_BL, jj, ii + 1] - fx[K_BR, jj, ii])
-        pg_y = (fy[K_S, jj + 1, ii] - fy[K_SR, jj, ii]) * half_inv_c
-        pg_y += real(0.5) * (fy[K_HL, jj + 1, ii] + fy[K_HR, jj, ii]) * (fy[K_BL, jj + 1, ii] - fy[K_BR, jj, ii])
-        pg_x = pg_x * p.inv_dx
-        pg_y = pg_y * p.inv_dy
-        ja11 = c0 * (real(1.0) + zy0 * zy0)
-        ja12 = -c0 * zx0 * zy0
-        ja22 = c0 * (real(1.0) + zx0 * zx0)
-        force_x = -(ja11 * pg_x + ja12 * pg_y)
-        force_y = -(ja12 * pg_x + ja22 * pg_y)
-        share_s = nus
-        share_f = nuf
-        if qs_in + qf_in <= real(0.0):
-            # an empty cell being wetted: the phases share the force as the mass arriving
-            arriving = rhs_qs + rhs_qf
-            if arriving > real(0.0):
-                share_s = rhs_qs / arriving
-                share_f = rhs_qf / arriving
-        rhs_msx += share_s * force_x
-        rhs_msy += share_s * force_y
-        rhs_mfx += share_f * force_x
-        rhs_mfy += share_f * force_y
+            # ---- mixture hydrostatic pressure + gravity, cell-own metric (single_phase.update):
+            # [(S_+ - S_-)/(2 c) + hbar (b_+ - b_-)] / Delta, the cell being the left side of its
+            # plus face and the right side of its minus face
+            half_inv_c = real(0.5) / c0
+            pg_x = (fx[K_S, jj, ii + 1] - fx[K_SR, jj, ii]) * half_inv_c
+            pg_x += real(0.5) * (fx[K_HL, jj, ii + 1] + fx[K_HR, jj, ii]) * (fx[K_BL, jj, ii + 1] - fx[K_BR, jj, ii])
+            pg_y = (fy[K_S, jj + 1, ii] - fy[K_SR, jj, ii]) * half_inv_c
+            pg_y += real(0.5) * (fy[K_HL, jj + 1, ii] + fy[K_HR, jj, ii]) * (fy[K_BL, jj + 1, ii] - fy[K_BR, jj, ii])
+            pg_x = pg_x * p.inv_dx
+            pg_y = pg_y * p.inv_dy
+            ja11 = c0 * (real(1.0) + zy0 * zy0)
+            ja12 = -c0 * zx0 * zy0
+            ja22 = c0 * (real(1.0) + zx0 * zx0)
+            force_x = -(ja11 * pg_x + ja12 * pg_y)
+            force_y = -(ja12 * pg_x + ja22 * pg_y)
+            share_s = nus
+            share_f = nuf
+            if qs_in + qf_in <= real(0.0):
+                # an empty cell being wetted: the phases share the force as the mass arriving
+                arriving = rhs_qs + rhs_qf
+                if arriving > real(0.0):
+                    share_s = rhs_qs / arriving
+                    share_f = rhs_qf / arriving
+            rhs_msx += share_s * force_x
+            rhs_msy += share_s * force_y
+            rhs_mfx += share_f * force_x
+            rhs_mfy += share_f * force_y
 
-        # ---- viscous stress of the fluid (a conservative flux, MODEL §4.3)
-        vdx, vdy = face_difference(fx, fy, K_VN, K_VT, jj, ii, p)
-        rhs_mfx += vdx + vdy
-        vdx, vdy = face_difference(fx, fy, K_VT, K_VN, jj, ii, p)
-        rhs_mfy += vdx + vdy
+            # ---- viscous stress of the fluid (a conservative flux, MODEL §4.3)
+            vdx, vdy = face_difference(fx, fy, K_VN, K_VT, jj, ii, p)
+            rhs_mfx += vdx + vdy
+            vdx, vdy = face_difference(fx, fy, K_VT, K_VN, jj, ii, p)
+            rhs_mfy += vdx + vdy
 
-        wet = h0 > p.dry_depth
-        kappa_s = real(0.0)
-        kappa_f = real(0.0)
-        z_normal = real(0.0)
-        if wp.static(use_curvature):
-            kappa_s = bounded_curvature(curvature_kappa(vsx, vsy, zxx[j, i], zxy[j, i], zyy[j, i], c0), c0, p)
-            kappa_f = bounded_curvature(curvature_kappa(vfx, vfy, zxx[j, i], zxy[j, i], zyy[j, i], c0), c0, p)
-        if wet:
-            if wp.static(conservative_pressure):
-                # paper's pressure: + J A (h^2/2) grad c beyond the potential form (single_phase.py)
-                # grad c MC-limited (single_phase.metric_gradient, EXT-2)
-                dcx = metric_gradient(normal_c(zx[j, i - 1], zy[j, i - 1]), c0, normal_c(zx[j, i + 1], zy[j, i + 1])) * p.inv_dx
-                dcy = metric_gradient(normal_c(zx[j - 1, i], zy[j - 1, i]), c0, normal_c(zx[j + 1, i], zy[j + 1, i])) * p.inv_dy
-                coef = real(0.5) * h0 * h0
-                gcx = coef * (ja11 * dcx + ja12 * dcy)
-                gcy = coef * (ja12 * dcx + ja22 * dcy)
-                rhs_msx += nus * gcx
-                rhs_msy += nus * gcy
-                rhs_mfx += nuf * gcx
-                rhs_mfy += nuf * gcy
+            wet = h0 > p.dry_depth
+            kappa_s = real(0.0)
+            kappa_f = real(0.0)
+            z_normal = real(0.0)
             if wp.static(use_curvature):
-                # centrifugal part of J h nu_a (c - kappa_a)^+ n_i, n = (-zx, -zy, 1) c (§9 f. 16)
-                cfs = jac0 * h0 * nus * kappa_s * c0
-                cff = jac0 * h0 * nuf * kappa_f * c0
-                rhs_msx += cfs * zx0
-                rhs_msy += cfs * zy0
-                rhs_mfx += cff * zx0
-                rhs_mfy += cff * zy0
-            # gradient of the mixture density: buoyancy + extra buoyancy + own pressures (MODEL §4.2-4.3)
-            dnx, dny = face_difference(fx, fy, K_NU, K_NU, jj, ii, p)
-            gnx = real(0.5) * c0 * h0 * h0 * (ja11 * dnx + ja12 * dny)
-            gny = real(0.5) * c0 * h0 * h0 * (ja12 * dnx + ja22 * dny)
-            coef_s, coef_f = buoyancy_nu_term(nuf, rho, p)
-            rhs_msx += coef_s * gnx
-            rhs_msy += coef_s * gny
-            rhs_mfx += coef_f * gnx
-            rhs_mfy += coef_f * gny
-            if wp.static(pore):
-                # extra pore pressure in the phase pressures: p^s -= Eu alpha nu_s h e, p^f += Eu nu_f h e
-                dex, dey = face_difference(fx, fy, K_ES, K_ES, jj, ii, p)
-                rhs_msx += p.euler * p.alpha * (ja11 * dex + ja12 * dey)
-                rhs_msy += p.euler * p.alpha * (ja12 * dex + ja22 * dey)
-                dex, dey = face_difference(fx, fy, K_EF, K_EF, jj, ii, p)
-                rhs_mfx -= p.euler * (ja11 * dex + ja12 * dey)
-                rhs_mfy -= p.euler * (ja12 * dex + ja22 * dey)
+                kappa_s = bounded_curvature(curvature_kappa(vsx, vsy, zxx[j, i], zxy[j, i], zyy[j, i], c0), c0, p)
+                kappa_f = bounded_curvature(curvature_kappa(vfx, vfy, zxx[j, i], zxy[j, i], zyy[j, i], c0), c0, p)
+            if wet:
+                if wp.static(conservative_pressure):
+                    # paper's pressure: + J A (h^2/2) grad c beyond the potential form (single_phase.py)
+                    # grad c MC-limited (single_phase.metric_gradient, EXT-2)
+                    dcx = metric_gradient(normal_c(zx[j, i - 1], zy[j, i - 1]), c0, normal_c(zx[j, i + 1], zy[j, i + 1])) * p.inv_dx
+                    dcy = metric_gradient(normal_c(zx[j - 1, i], zy[j - 1, i]), c0, normal_c(zx[j + 1, i], zy[j + 1, i])) * p.inv_dy
+                    coef = real(0.5) * h0 * h0
+                    gcx = coef * (ja11 * dcx + ja12 * dcy)
+                    gcy = coef * (ja12 * dcx + ja22 * dcy)
+                    rhs_msx += nus * gcx
+                    rhs_msy += nus * gcy
+                    rhs_mfx += nuf * gcx
+                    rhs_mfy += nuf * gcy
+                if wp.static(use_curvature):
+                    # centrifugal part of J h nu_a (c - kappa_a)^+ n_i, n = (-zx, -zy, 1) c (§9 f. 16)
+                    cfs = jac0 * h0 * nus * kappa_s * c0
+                    cff = jac0 * h0 * nuf * kappa_f * c0
+                    rhs_msx += cfs * zx0
+                    rhs_msy += cfs * zy0
+                    rhs_mfx += cff * zx0
+                    rhs_mfy += cff * zy0
+                # gradient of the mixture density: buoyancy + extra buoyancy + own pressures (MODEL §4.2-4.3)
+                dnx, dny = face_difference(fx, fy, K_NU, K_NU, jj, ii, p)
+                gnx = real(0.5) * c0 * h0 * h0 * (ja11 * dnx + ja12 * dny)
+                gny = real(0.5) * c0 * h0 * h0 * (ja12 * dnx + ja22 * dny)
+                coef_s, coef_f = buoyancy_nu_term(nuf, rho, p)
+                rhs_msx += coef_s * gnx
+                rhs_msy += coef_s * gny
+                rhs_mfx += coef_f * gnx
+                rhs_mfy += coef_f * gny
+                if wp.static(pore):
+                    # extra pore pressure in the phase pressures: p^s -= Eu alpha nu_s h e, p^f += Eu nu_f h e
+                    dex, dey = face_difference(fx, fy, K_ES, K_ES, jj, ii, p)
+                    rhs_msx += p.euler * p.alpha * (ja11 * dex + ja12 * dey)
+                    rhs_msy += p.euler * p.alpha * (ja12 * dex + ja22 * dey)
+                    dex, dey = face_difference(fx, fy, K_EF, K_EF, jj, ii, p)
+                    rhs_mfx -= p.euler * (ja11 * dex + ja12 * dey)
+                    rhs_mfy -= p.euler * (ja12 * dex + ja22 * dey)
 
-        # ---- hypoplastic tension on the solid (MODEL §4.2, §9 findings 3, 4, 9, 12)
-        z11 = real(0.0)
-        z22 = real(0.0)
-        z12 = real(0.0)
-        z33 = real(0.0)
-        if wp.static(hypo):
-            z11 = cell[C_ZNN]
-            z22 = cell[C_ZTT]
-            z12 = cell[C_ZNT]
-            z33 = cell[C_Z33]
-            tdx, tdy = face_difference(fx, fy, K_TN, K_TT, jj, ii, p)
-            rhs_msx += tdx + tdy
-            tdx, tdy = face_difference(fx, fy, K_TT, K_TN, jj, ii, p)
-            rhs_msy += tdx + tdy
-            sdx, sdy = face_difference(fx, fy, K_SPH, K_SPH, jj, ii, p)
-            rhs_msx += ja11 * sdx + ja12 * sdy
-            rhs_msy += ja12 * sdx + ja22 * sdy
-            if wp.static(z_normal_fix):
+            # ---- hypoplastic tension on the solid (MODEL §4.2, §9 findings 3, 4, 9, 12)
+            z11 = real(0.0)
+            z22 = real(0.0)
+            z12 = real(0.0)
+            z33 = real(0.0)
+            if wp.static(hypo):
+                z11 = cell[C_ZNN]
+                z22 = cell[C_ZTT]
+                z12 = cell[C_ZNT]
+                z33 = cell[C_Z33]
+                tdx, tdy = face_difference(fx, fy, K_TN, K_TT, jj, ii, p)
+                rhs_msx += tdx + tdy
+                tdx, tdy = face_difference(fx, fy, K_TT, K_TN, jj, ii, p)
+                rhs_msy += tdx + tdy
+                sdx, sdy = face_difference(fx, fy, K_SPH, K_SPH, jj, ii, p)
+                rhs_msx += ja11 * sdx + ja12 * sdy
+                rhs_msy += ja12 * sdx + ja22 * sdy
+                if wp.static(z_normal_fix):
+                    if wet:
+                        factor = tension_factor(h0, nus, c0, e0, tangential_trace(z11, z22, z12, zx0, zy0), p)
+                        z_normal = z_normal_curvature(h0, nus, z11, z22, z12, zxx[j, i], zxy[j, i], zyy[j, i], factor, p)
+                        # -(.) n_i with n_i = -z_i c
+                        rhs_msx += z_normal * c0 * zx0
+                        rhs_msy += z_normal * c0 * zy0
+
+            # ---- explicit sub-step
+            qs_star = qs_in + dt * rhs_qs
+            qf_star = qf_in + dt * rhs_qf
+            msx_star = state_in[F_MSX, j, i] + dt * rhs_msx
+            msy_star = state_in[F_MSY, j, i] + dt * rhs_msy
+            mfx_star = state_in[F_MFX, j, i] + dt * rhs_mfx
+            mfy_star = state_in[F_MFY, j, i] + dt * rhs_mfy
+
+            bracket = coulomb_bracket(c0, kappa_s, kappa_f, e0, p)
+            n_eff = coulomb_normal_stress(h0, nus, bracket, z_normal * c0)
+
+            qe_star = real(0.0)
+            if wp.static(pore):
+                rhs_qe = -flux_divergence(fx, fy, K_E, K_E, theta, 1, jj, ii, p)
                 if wet:
-                    factor = tension_factor(h0, nus, c0, e0, tangential_trace(z11, z22, z12, zx0, zy0), p)
-                    z_normal = z_normal_curvature(h0, nus, z11, z22, z12, zxx[j, i], zxy[j, i], zyy[j, i], factor, p)
-                    # -(.) n_i with n_i = -z_i c
-                    rhs_msx += z_normal * c0 * zx0
-                    rhs_msy += z_normal * c0 * zy0
+                    sigma_b = p.r * n_eff
+                    vsz = zx0 * vsx + zy0 * vsy
+                    shear = shear_rate(wp.sqrt(vsx * vsx + vsy * vsy + vsz * vsz), h0, p)
+                    hx, hy = face_difference(fx, fy, K_HNU, K_HNU, jj, ii, p)
+                    loading = rhs_qs + jac0 * (vfx * hx + vfy * hy)
+                    rhs_qe += nuf * (compression_source(h0, c0, loading, p) + dilatancy(h0, jac0, nus, shear, sigma_b, p))
+                qe_star = state_in[F_QE, j, i] + dt * rhs_qe
 
-        # ---- explicit sub-step
-        qs_star = qs_in + dt * rhs_qs
-        qf_star = qf_in + dt * rhs_qf
-        msx_star = state_in[F_MSX, j, i] + dt * rhs_msx
-        msy_star = state_in[F_MSY, j, i] + dt * rhs_msy
-        mfx_star = state_in[F_MFX, j, i] + dt * rhs_mfx
-        mfy_star = state_in[F_MFY, j, i] + dt * rhs_mfy
+            zs11 = real(0.0)
+            zs22 = real(0.0)
+            zs12 = real(0.0)
+            zs33 = real(0.0)
+            omega = real(0.0)
+            if wp.static(hypo):
+                rz11 = -flux_divergence(fx, fy, K_Z11, K_Z22, theta, 0, jj, ii, p)
+                rz22 = -flux_divergence(fx, fy, K_Z22, K_Z11, theta, 0, jj, ii, p)
+                rz12 = -flux_divergence(fx, fy, K_Z12, K_Z12, theta, 0, jj, ii, p)
+                rz33 = -flux_divergence(fx, fy, K_Z33, K_Z33, theta, 0, jj, ii, p)
+                if wet:
+                    g1, g2, nrm, gu1, gu2 = surface_frame(zx0, zy0)
+                    # d_alpha v of the 3-D tangent velocity from face averages (v_Z = zx v_X + zy v_Y)
+                    dvxx, dvxy = face_difference(fx, fy, K_UN, K_UT, jj, ii, p)
+                    dvyx, dvyy = face_difference(fx, fy, K_UT, K_UN, jj, ii, p)
+                    dv1 = vec3(dvxx, dvyx, zx0 * dvxx + zy0 * dvyx + zxx[j, i] * vsx + zxy[j, i] * vsy)
+                    dv2 = vec3(dvxy, dvyy, zx0 * dvxy + zy0 * dvyy + zxy[j, i] * vsx + zyy[j, i] * vsy)
+                    strain, omega = strain_rate_and_spin(dv1, dv2, gu1, gu2, nrm)
+                    tensor = stress_tensor(z11, z22, z12, z33, g1, g2, nrm)
+                    s11, s22, s12, s33 = contravariant(hypoplastic_source(tensor, strain, nus, p), gu1, gu2, nrm)
+                    rdx, rdy = face_difference(fx, fy, K_REL, K_REL, jj, ii, p)
+                    relative = nus * (p.r - real(1.0)) / rho * (rdx + rdy)
+                    w = nus * jac0 * h0
+                    rz11 += w * s11 + nus * relative * z11
+                    rz22 += w * s22 + nus * relative * z22
+                    rz12 += w * s12 + nus * relative * z12
+                    rz33 += w * s33 + nus * relative * z33
+                zs11 = state_in[F_Z11, j, i] + dt * rz11
+                zs22 = state_in[F_Z22, j, i] + dt * rz22
+                zs12 = state_in[F_Z12, j, i] + dt * rz12
+                zs33 = state_in[F_Z33, j, i] + dt * rz33
 
-        bracket = coulomb_bracket(c0, kappa_s, kappa_f, e0, p)
-        n_eff = coulomb_normal_stress(h0, nus, bracket, z_normal * c0)
+            # ---- Runge-Kutta combination of the explicit part
+            # phase masses in increment form (single_phase.update: unbiased in float32 RK3)
+            qs_new = qs_star
+            qf_new = qf_star
+            if base_weight != real(0.0):
+                qs_new = state_base[F_QS, j, i] + stage_weight * (qs_star - state_base[F_QS, j, i])
+                qf_new = state_base[F_QF, j, i] + stage_weight * (qf_star - state_base[F_QF, j, i])
+            msx_new = base_weight * state_base[F_MSX, j, i] + stage_weight * msx_star
+            msy_new = base_weight * state_base[F_MSY, j, i] + stage_weight * msy_star
+            mfx_new = base_weight * state_base[F_MFX, j, i] + stage_weight * mfx_star
+            mfy_new = base_weight * state_base[F_MFY, j, i] + stage_weight * mfy_star
 
-        qe_star = real(0.0)
-        if wp.static(pore):
-            rhs_qe = -flux_divergence(fx, fy, K_E, K_E, theta, 1, jj, ii, p)
+            # ---- stiff terms on the stage output with the stage's share of the step, w dt: drag and
+            # Navier friction implicitly, then Coulomb friction by clipping (MODEL §5.4, §5.5, §9 f. 14).
+            # The first stage is the Euler sub-step itself; applying them after the averaging makes the
+            # exchange L-stable (a stiff drag locks the phases within a step, whatever c_D dt is).
+            dt_stiff = stage_weight * dt
+            held = int(0)
+            coefficients = vec4()
             if wet:
-                sigma_b = p.r * n_eff
-                vsz = zx0 * vsx + zy0 * vsy
-                shear = shear_rate(wp.sqrt(vsx * vsx + vsy * vsy + vsz * vsz), h0, p)
-                hx, hy = face_difference(fx, fy, K_HNU, K_HNU, jj, ii, p)
-                loading = rhs_qs + jac0 * (vfx * hx + vfy * hy)
-                rhs_qe += nuf * (compression_source(h0, c0, loading, p) + dilatancy(h0, jac0, nus, shear, sigma_b, p))
-            qe_star = state_in[F_QE, j, i] + dt * rhs_qe
+                coefficients = drag_coefficients(nus, nuf, h0, dt_stiff, p)
+            friction = jac0 * p.tan_basal * n_eff
+            msx_new, msy_new, mfx_new, mfy_new, clip = exchange_and_friction(
+                msx_new, msy_new, mfx_new, mfy_new, coefficients, zx0, zy0, friction, dt_stiff)
+            if clip == real(0.0) and friction > real(0.0):
+                held = 1
 
-        zs11 = real(0.0)
-        zs22 = real(0.0)
-        zs12 = real(0.0)
-        zs33 = real(0.0)
-        omega = real(0.0)
-        if wp.static(hypo):
-            rz11 = -flux_divergence(fx, fy, K_Z11, K_Z22, theta, 0, jj, ii, p)
-            rz22 = -flux_divergence(fx, fy, K_Z22, K_Z11, theta, 0, jj, ii, p)
-            rz12 = -flux_divergence(fx, fy, K_Z12, K_Z12, theta, 0, jj, ii, p)
-            rz33 = -flux_divergence(fx, fy, K_Z33, K_Z33, theta, 0, jj, ii, p)
+            # ---- positivity, dry cells
+            if qs_new < real(0.0):
+                # the draining factor leaves only round-off here: summed, and counted beyond 1% of h_dry
+                wp.atomic_add(negative_mass, slot, wp.float64(-qs_new))
+                if -qs_new > real(0.01) * p.dry_depth * jac0:
+                    wp.atomic_add(negative_count, slot, 1)
+                qs_new = real(0.0)
+            if qf_new < real(0.0):
+                wp.atomic_add(negative_mass, slot, wp.float64(-qf_new))
+                if -qf_new > real(0.01) * p.dry_depth * jac0:
+                    wp.atomic_add(negative_count, slot, 1)
+                qf_new = real(0.0)
+            dry_mass = p.dry_depth * jac0
+            thin_mass = p.desing_depth * jac0
             if wet:
-                g1, g2, nrm, gu1, gu2 = surface_frame(zx0, zy0)
-                # d_alpha v of the 3-D tangent velocity from face averages (v_Z = zx v_X + zy v_Y)
-                dvxx, dvxy = face_difference(fx, fy, K_UN, K_UT, jj, ii, p)
-                dvyx, dvyy = face_difference(fx, fy, K_UT, K_UN, jj, ii, p)
-                dv1 = vec3(dvxx, dvyx, zx0 * dvxx + zy0 * dvyx + zxx[j, i] * vsx + zxy[j, i] * vsy)
-                dv2 = vec3(dvxy, dvyy, zx0 * dvxy + zy0 * dvyy + zxy[j, i] * vsx + zyy[j, i] * vsy)
-                strain, omega = strain_rate_and_spin(dv1, dv2, gu1, gu2, nrm)
-                tensor = stress_tensor(z11, z22, z12, z33, g1, g2, nrm)
-                s11, s22, s12, s33 = contravariant(hypoplastic_source(tensor, strain, nus, p), gu1, gu2, nrm)
-                rdx, rdy = face_difference(fx, fy, K_REL, K_REL, jj, ii, p)
-                relative = nus * (p.r - real(1.0)) / rho * (rdx + rdy)
-                w = nus * jac0 * h0
-                rz11 += w * s11 + nus * relative * z11
-                rz22 += w * s22 + nus * relative * z22
-                rz12 += w * s12 + nus * relative * z12
-                rz33 += w * s33 + nus * relative * z33
-            zs11 = state_in[F_Z11, j, i] + dt * rz11
-            zs22 = state_in[F_Z22, j, i] + dt * rz22
-            zs12 = state_in[F_Z12, j, i] + dt * rz12
-            zs33 = state_in[F_Z33, j, i] + dt * rz33
-
-        # ---- Runge-Kutta combination of the explicit part
-        # phase masses in increment form (single_phase.update: unbiased in float32 RK3)
-        qs_new = qs_star
-        qf_new = qf_star
-        if base_weight != real(0.0):
-            qs_new = state_base[F_QS, j, i] + stage_weight * (qs_star - state_base[F_QS, j, i])
-            qf_new = state_base[F_QF, j, i] + stage_weight * (qf_star - state_base[F_QF, j, i])
-        msx_new = base_weight * state_base[F_MSX, j, i] + stage_weight * msx_star
-        msy_new = base_weight * state_base[F_MSY, j, i] + stage_weight * msy_star
-        mfx_new = base_weight * state_base[F_MFX, j, i] + stage_weight * mfx_star
-        mfy_new = base_weight * state_base[F_MFY, j, i] + stage_weight * mfy_star
-
-        # ---- stiff terms on the stage output with the stage's share of the step, w dt: drag and
-        # Navier friction implicitly, then Coulomb friction by clipping (MODEL §5.4, §5.5, §9 f. 14).
-        # The first stage is the Euler sub-step itself; applying them after the averaging makes the
-        # exchange L-stable (a stiff drag locks the phases within a step, whatever c_D dt is).
-        dt_stiff = stage_weight * dt
-        held = int(0)
-        coefficients = vec4()
-        if wet:
-            coefficients = drag_coefficients(nus, nuf, h0, dt_stiff, p)
-        friction = jac0 * p.tan_basal * n_eff
-        msx_new, msy_new, mfx_new, mfy_new, clip = exchange_and_friction(
-            msx_new, msy_new, mfx_new, mfy_new, coefficients, zx0, zy0, friction, dt_stiff)
-        if clip == real(0.0) and friction > real(0.0):
-            held = 1
-
-        # ---- positivity, dry cells
-        if qs_new < real(0.0):
-            # the draining factor leaves only round-off here: summed, and counted beyond 1% of h_dry
-            wp.atomic_add(negative_mass, slot, wp.float64(-qs_new))
-            if -qs_new > real(0.01) * p.dry_depth * jac0:
-                wp.atomic_add(negative_count, slot, 1)
-            qs_new = real(0.0)
-        if qf_new < real(0.0):
-            wp.atomic_add(negative_mass, slot, wp.float64(-qf_new))
-            if -qf_new > real(0.01) * p.dry_depth * jac0:
-                wp.atomic_add(negative_count, slot, 1)
-            qf_new = real(0.0)
-        dry_mass = p.dry_depth * jac0
-        thin_mass = p.desing_depth * jac0
-        if wet:
-            # a lake margin (single_phase.update, BUG-7): a face depth beyond twice the cell's own
-            # depth exists only under the flat-surface exemption of a partially wet cell; both
-            # phases are kept at rest along that direction (too stiff for the explicit step)
-            # and a trapped cell (both faces of a direction out of reach) keeps no velocity there
-            east = fx[K_HL, jj, ii + 1]
-            west = fx[K_HR, jj, ii]
-            north = fy[K_HL, jj + 1, ii]
-            south = fy[K_HR, jj, ii]
-            if wp.max(east, west) > real(2.01) * h0 or (east == real(0.0) and west == real(0.0)):
-                msx_new = real(0.0)
-                mfx_new = real(0.0)
-            if wp.max(north, south) > real(2.01) * h0 or (north == real(0.0) and south == real(0.0)):
-                msy_new = real(0.0)
-                mfy_new = real(0.0)
-            if wp.static(blocked_rule):
-                # a blocked face: the face a phase moves towards is out of reach (a dry neighbour
-                # whose surface stands above the cell's face level), so the motion meets an
-                # obstacle that passes no mass and, at zero face depth, no pressure either; the
-                # impact is inelastic (Colima: a 0.3 m solid cell in a one-cell gully kept
-                # 187 m/s against its blocked west face for seconds and set dt to 5 ms; BUG-10)
-                # (obstructed: not a face the cell's own reconstruction left dry, the tip of a
-                # front under a compressive limiter: the chute's MC run lost half its volume's
-                # front; docs/ACCURACY.md, fourth session)
-                blocked_e = obstructed(east, fx[K_BL, jj, ii + 1], d_east[j, i], d_west[j, i + 1], prim[P_H, j, i + 1], p.dry_depth)
-                blocked_w = obstructed(west, fx[K_BR, jj, ii], d_west[j, i], d_east[j, i - 1], prim[P_H, j, i - 1], p.dry_depth)
-                blocked_n = obstructed(north, fy[K_BL, jj + 1, ii], d_north[j, i], d_south[j + 1, i], prim[P_H, j + 1, i], p.dry_depth)
-                blocked_s = obstructed(south, fy[K_BR, jj, ii], d_south[j, i], d_north[j - 1, i], prim[P_H, j - 1, i], p.dry_depth)
-                msx_new = blocked_component(msx_new, blocked_e, blocked_w)
-                mfx_new = blocked_component(mfx_new, blocked_e, blocked_w)
-                msy_new = blocked_component(msy_new, blocked_n, blocked_s)
-                mfy_new = blocked_component(mfy_new, blocked_n, blocked_s)
-        if qs_new < dry_mass:
-            msx_new = real(0.0)
-            msy_new = real(0.0)
-        elif qs_new < thin_mass:
-            # thin layer: store the desingularised momentum m = q v(q, m) (single_phase.update)
-            msx_new = qs_new * desingularised_ratio(qs_new / jac0, msx_new / jac0, p)
-            msy_new = qs_new * desingularised_ratio(qs_new / jac0, msy_new / jac0, p)
-        if qf_new < dry_mass:
-            mfx_new = real(0.0)
-            mfy_new = real(0.0)
-        elif qf_new < thin_mass:
-            mfx_new = qf_new * desingularised_ratio(qf_new / jac0, mfx_new / jac0, p)
-            mfy_new = qf_new * desingularised_ratio(qf_new / jac0, mfy_new / jac0, p)
-        if qs_new + qf_new <= real(0.0):
-            # an empty cell is static; a film below h_dry is not (it may still spread, as the
-            # single-phase fluid's does), a friction-held solid is (§9 finding 5)
-            held = 1
-        is_static = int(0)
-        if held == 1 and msx_new == real(0.0) and msy_new == real(0.0) and mfx_new == real(0.0) and mfy_new == real(0.0):
-            is_static = 1
-
-        if qs_new + qf_new >= dry_mass:
-            # max principle for the Riemann invariant (single_phase.update; EXT-7): no phase of a
-            # cell outruns the largest invariant of its stencil plus gravity's pull in dt, so a
-            # film drained by its neighbours cannot run away (ghost cells left out)
-            bound = prim[P_RIEMANN, j, i]
-            if ii > 0:
-                bound = wp.max(bound, prim[P_RIEMANN, j, i - 1])
-            if i + 1 < state_in.shape[2] - G:
-                bound = wp.max(bound, prim[P_RIEMANN, j, i + 1])
-            if jj > 0:
-                bound = wp.max(bound, prim[P_RIEMANN, j - 1, i])
-            if j + 1 < state_in.shape[1] - G:
-                bound = wp.max(bound, prim[P_RIEMANN, j + 1, i])
-            bound = bound + dt * wp.sqrt(zx0 * zx0 + zy0 * zy0) * c0
-            e_bound = real(0.0)
-            if wp.static(pore):
-                e_bound = e0
-            bound = wp.max(real(0.0), bound - real(2.0) * wave_speed((qs_new + qf_new) / jac0, c0, real(1.0),
-                                                                      e_bound, p))
-            if qs_new > real(0.0):
-                msx_new, msy_new = capped_momentum(qs_new, msx_new, msy_new, zx0, zy0, bound)
-            if qf_new > real(0.0):
-                mfx_new, mfy_new = capped_momentum(qf_new, mfx_new, mfy_new, zx0, zy0, bound)
-        q_new = qs_new + qf_new
-        h_new = q_new / jac0
-        e_new = real(0.0)
-        if wp.static(pore):
-            qe_new = base_weight * state_base[F_QE, j, i] + stage_weight * qe_star
-            if wet:
-                qe_new = qe_new * pore_pressure_diffusion(pore_pressure_diffusivity(nus, p.r * n_eff, p), h0, dt_stiff)
-            if wp.static(clamp_e):
-                low, high = pore_pressure_bounds(c0, bracket + p.euler_basal * p.alpha * e0, p)
-                qe_new = wp.clamp(qe_new, low * qf_new, high * qf_new)
-            if qf_new < dry_mass:
-                qe_new = real(0.0)  # no fluid, no pore-pressure content (as Z without solid)
-            elif qf_new < thin_mass:
-                if wp.static(thin_reset):
-                    # thin layer: store the desingularised content q e(q, qe), as the momentum (BUG-9)
-                    qe_new = qf_new * desingularised_ratio(qf_new / jac0, qe_new / jac0, p)
-            state_out[F_QE, j, i] = qe_new
-            e_new = desingularised_ratio(qf_new / jac0, qe_new / jac0, p)
-        if wp.static(hypo):
-            zn11 = base_weight * state_base[F_Z11, j, i] + stage_weight * zs11
-            zn22 = base_weight * state_base[F_Z22, j, i] + stage_weight * zs22
-            zn12 = base_weight * state_base[F_Z12, j, i] + stage_weight * zs12
-            zn33 = base_weight * state_base[F_Z33, j, i] + stage_weight * zs33
-            if last_stage == 1 and omega != real(0.0):
-                # Jaumann spin over the whole step, as an exact rotation (objective, invariants kept)
-                g1, g2, nrm, gu1, gu2 = surface_frame(zx0, zy0)
-                rotated = jaumann_rotation(stress_tensor(zn11, zn22, zn12, zn33, g1, g2, nrm), nrm,
-                                           omega * real(dt_arr[0]) * p.inv_time_scale)
-                zn11, zn22, zn12, zn33 = contravariant(rotated, gu1, gu2, nrm)
-            if wp.static(admissible):
-                zn11, zn22, zn12, zn33 = admissible_stress(zn11, zn22, zn12, zn33, zx0, zy0)
+                # a lake margin (single_phase.update, BUG-7): a face depth beyond twice the cell's own
+                # depth exists only under the flat-surface exemption of a partially wet cell; both
+                # phases are kept at rest along that direction (too stiff for the explicit step)
+                # and a trapped cell (both faces of a direction out of reach) keeps no velocity there
+                east = fx[K_HL, jj, ii + 1]
+                west = fx[K_HR, jj, ii]
+                north = fy[K_HL, jj + 1, ii]
+                south = fy[K_HR, jj, ii]
+                if wp.max(east, west) > real(2.01) * h0 or (east == real(0.0) and west == real(0.0)):
+                    msx_new = real(0.0)
+                    mfx_new = real(0.0)
+                if wp.max(north, south) > real(2.01) * h0 or (north == real(0.0) and south == real(0.0)):
+                    msy_new = real(0.0)
+                    mfy_new = real(0.0)
+                if wp.static(blocked_rule):
+                    # a blocked face: the face a phase moves towards is out of reach (a dry neighbour
+                    # whose surface stands above the cell's face level), so the motion meets an
+                    # obstacle that passes no mass and, at zero face depth, no pressure either; the
+                    # impact is inelastic (Colima: a 0.3 m solid cell in a one-cell gully kept
+                    # 187 m/s against its blocked west face for seconds and set dt to 5 ms; BUG-10)
+                    # (obstructed: not a face the cell's own reconstruction left dry, the tip of a
+                    # front under a compressive limiter: the chute's MC run lost half its volume's
+                    # front; docs/ACCURACY.md, fourth session)
+                    blocked_e = obstructed(east, fx[K_BL, jj, ii + 1], d_east[j, i], d_west[j, i + 1], prim[P_H, j, i + 1], p.dry_depth)
+                    blocked_w = obstructed(west, fx[K_BR, jj, ii], d_west[j, i], d_east[j, i - 1], prim[P_H, j, i - 1], p.dry_depth)
+                    blocked_n = obstructed(north, fy[K_BL, jj + 1, ii], d_north[j, i], d_south[j + 1, i], prim[P_H, j + 1, i], p.dry_depth)
+                    blocked_s = obstructed(south, fy[K_BR, jj, ii], d_south[j, i], d_north[j - 1, i], prim[P_H, j - 1, i], p.dry_depth)
+                    msx_new = blocked_component(msx_new, blocked_e, blocked_w)
+                    mfx_new = blocked_component(mfx_new, blocked_e, blocked_w)
+                    msy_new = blocked_component(msy_new, blocked_n, blocked_s)
+                    mfy_new = blocked_component(mfy_new, blocked_n, blocked_s)
             if qs_new < dry_mass:
-                # a cell without solid holds no intergranular stress: its Z content would be
-                # advanced by the source on desingularised ratios and grew without bound where
-                # the solid had left (Colima, 294 s: 1e34, then NaN in 1471 cells)
-                zn11 = real(0.0)
-                zn22 = real(0.0)
-                zn12 = real(0.0)
-                zn33 = real(0.0)
+                msx_new = real(0.0)
+                msy_new = real(0.0)
             elif qs_new < thin_mass:
-                if wp.static(thin_reset):
-                    # thin layer: store the desingularised content q Z(q, qZ), as the momentum.
-                    # Faces carry the desingularised Z, below the content's own ratio in a thin
-                    # cell, so without this a draining cell kept its content and each drain-refill
-                    # cycle multiplied its ratio (Colima: 1e12 in 1-3 mm cells, carried into the
-                    # deposit as Z = -6e10, then NaN; BUG-9)
-                    hs_new = qs_new / jac0
-                    zn11 = qs_new * desingularised_ratio(hs_new, zn11 / jac0, p)
-                    zn22 = qs_new * desingularised_ratio(hs_new, zn22 / jac0, p)
-                    zn12 = qs_new * desingularised_ratio(hs_new, zn12 / jac0, p)
-                    zn33 = qs_new * desingularised_ratio(hs_new, zn33 / jac0, p)
-            state_out[F_Z11, j, i] = zn11
-            state_out[F_Z22, j, i] = zn22
-            state_out[F_Z12, j, i] = zn12
-            state_out[F_Z33, j, i] = zn33
-        state_out[F_QS, j, i] = qs_new
-        state_out[F_QF, j, i] = qf_new
-        state_out[F_MSX, j, i] = msx_new
-        state_out[F_MSY, j, i] = msy_new
-        state_out[F_MFX, j, i] = mfx_new
-        state_out[F_MFY, j, i] = mfy_new
-        static_out[j, i] = is_static
-        if last_stage == 1:
-            hs = qs_new / jac0
-            hf = qf_new / jac0
-            speed = cell_speed(h_new, desingularised_ratio(hs, msx_new / jac0, p),
-                               desingularised_ratio(hs, msy_new / jac0, p),
-                               desingularised_ratio(hf, mfx_new / jac0, p),
-                               desingularised_ratio(hf, mfy_new / jac0, p), e_new, zx0, zy0, p)
-            wp.atomic_max(speed_max, slot, speed)
-            if q_new > dry_mass:
-                wp.atomic_max(max_solid_fraction, slot, qs_new / q_new)
+                # thin layer: store the desingularised momentum m = q v(q, m) (single_phase.update)
+                msx_new = qs_new * desingularised_ratio(qs_new / jac0, msx_new / jac0, p)
+                msy_new = qs_new * desingularised_ratio(qs_new / jac0, msy_new / jac0, p)
+            if qf_new < dry_mass:
+                mfx_new = real(0.0)
+                mfy_new = real(0.0)
+            elif qf_new < thin_mass:
+                mfx_new = qf_new * desingularised_ratio(qf_new / jac0, mfx_new / jac0, p)
+                mfy_new = qf_new * desingularised_ratio(qf_new / jac0, mfy_new / jac0, p)
+            if qs_new + qf_new <= real(0.0):
+                # an empty cell is static; a film below h_dry is not (it may still spread, as the
+                # single-phase fluid's does), a friction-held solid is (§9 finding 5)
+                held = 1
+            is_static = int(0)
+            if held == 1 and msx_new == real(0.0) and msy_new == real(0.0) and mfx_new == real(0.0) and mfy_new == real(0.0):
+                is_static = 1
+
+            if qs_new + qf_new >= dry_mass:
+                # max principle for the Riemann invariant (single_phase.update; EXT-7): no phase of a
+                # cell outruns the largest invariant of its stencil plus gravity's pull in dt, so a
+                # film drained by its neighbours cannot run away (ghost cells left out)
+                bound = prim[P_RIEMANN, j, i]
+                if ii > 0:
+                    bound = wp.max(bound, prim[P_RIEMANN, j, i - 1])
+                if i + 1 < state_in.shape[2] - G:
+                    bound = wp.max(bound, prim[P_RIEMANN, j, i + 1])
+                if jj > 0:
+                    bound = wp.max(bound, prim[P_RIEMANN, j - 1, i])
+                if j + 1 < state_in.shape[1] - G:
+                    bound = wp.max(bound, prim[P_RIEMANN, j + 1, i])
+                bound = bound + dt * wp.sqrt(zx0 * zx0 + zy0 * zy0) * c0
+                e_bound = real(0.0)
+                if wp.static(pore):
+                    e_bound = e0
+                bound = wp.max(real(0.0), bound - real(2.0) * wave_speed((qs_new + qf_new) / jac0, c0, real(1.0),
+                                                                          e_bound, p))
+                if qs_new > real(0.0):
+                    msx_new, msy_new = capped_momentum(qs_new, msx_new, msy_new, zx0, zy0, bound)
+                if qf_new > real(0.0):
+                    mfx_new, mfy_new = capped_momentum(qf_new, mfx_new, mfy_new, zx0, zy0, bound)
+            q_new = qs_new + qf_new
+            h_new = q_new / jac0
+            e_new = real(0.0)
+            if wp.static(pore):
+                qe_new = base_weight * state_base[F_QE, j, i] + stage_weight * qe_star
+                if wet:
+                    qe_new = qe_new * pore_pressure_diffusion(pore_pressure_diffusivity(nus, p.r * n_eff, p), h0, dt_stiff)
+                if wp.static(clamp_e):
+                    low, high = pore_pressure_bounds(c0, bracket + p.euler_basal * p.alpha * e0, p)
+                    qe_new = wp.clamp(qe_new, low * qf_new, high * qf_new)
+                if qf_new < dry_mass:
+                    qe_new = real(0.0)  # no fluid, no pore-pressure content (as Z without solid)
+                elif qf_new < thin_mass:
+                    if wp.static(thin_reset):
+                        # thin layer: store the desingularised content q e(q, qe), as the momentum (BUG-9)
+                        qe_new = qf_new * desingularised_ratio(qf_new / jac0, qe_new / jac0, p)
+                state_out[F_QE, j, i] = qe_new
+                e_new = desingularised_ratio(qf_new / jac0, qe_new / jac0, p)
+            if wp.static(hypo):
+                zn11 = base_weight * state_base[F_Z11, j, i] + stage_weight * zs11
+                zn22 = base_weight * state_base[F_Z22, j, i] + stage_weight * zs22
+                zn12 = base_weight * state_base[F_Z12, j, i] + stage_weight * zs12
+                zn33 = base_weight * state_base[F_Z33, j, i] + stage_weight * zs33
+                if last_stage == 1 and omega != real(0.0):
+                    # Jaumann spin over the whole step, as an exact rotation (objective, invariants kept)
+                    g1, g2, nrm, gu1, gu2 = surface_frame(zx0, zy0)
+                    rotated = jaumann_rotation(stress_tensor(zn11, zn22, zn12, zn33, g1, g2, nrm), nrm,
+                                               omega * real(dt_arr[0]) * p.inv_time_scale)
+                    zn11, zn22, zn12, zn33 = contravariant(rotated, gu1, gu2, nrm)
+                if wp.static(admissible):
+                    zn11, zn22, zn12, zn33 = admissible_stress(zn11, zn22, zn12, zn33, zx0, zy0)
+                if qs_new < dry_mass:
+                    # a cell without solid holds no intergranular stress: its Z content would be
+                    # advanced by the source on desingularised ratios and grew without bound where
+                    # the solid had left (Colima, 294 s: 1e34, then NaN in 1471 cells)
+                    zn11 = real(0.0)
+                    zn22 = real(0.0)
+                    zn12 = real(0.0)
+                    zn33 = real(0.0)
+                elif qs_new < thin_mass:
+                    if wp.static(thin_reset):
+                        # thin layer: store the desingularised content q Z(q, qZ), as the momentum.
+                        # Faces carry the desingularised Z, below the content's own ratio in a thin
+                        # cell, so without this a draining cell kept its content and each drain-refill
+                        # cycle multiplied its ratio (Colima: 1e12 in 1-3 mm cells, carried into the
+                        # deposit as Z = -6e10, then NaN; BUG-9)
+                        hs_new = qs_new / jac0
+                        zn11 = qs_new * desingularised_ratio(hs_new, zn11 / jac0, p)
+                        zn22 = qs_new * desingularised_ratio(hs_new, zn22 / jac0, p)
+                        zn12 = qs_new * desingularised_ratio(hs_new, zn12 / jac0, p)
+                        zn33 = qs_new * desingularised_ratio(hs_new, zn33 / jac0, p)
+                state_out[F_Z11, j, i] = zn11
+                state_out[F_Z22, j, i] = zn22
+                state_out[F_Z12, j, i] = zn12
+                state_out[F_Z33, j, i] = zn33
+            state_out[F_QS, j, i] = qs_new
+            state_out[F_QF, j, i] = qf_new
+            state_out[F_MSX, j, i] = msx_new
+            state_out[F_MSY, j, i] = msy_new
+            state_out[F_MFX, j, i] = mfx_new
+            state_out[F_MFY, j, i] = mfy_new
+            static_out[j, i] = is_static
+            if last_stage == 1:
+                hs = qs_new / jac0
+                hf = qf_new / jac0
+                speed = cell_speed(h_new, desingularised_ratio(hs, msx_new / jac0, p),
+                                   desingularised_ratio(hs, msy_new / jac0, p),
+                                   desingularised_ratio(hf, mfx_new / jac0, p),
+                                   desingularised_ratio(hf, mfy_new / jac0, p), e_new, zx0, zy0, p)
+                wp.atomic_max(speed_max, slot, speed)
+                if q_new > dry_mass:
+                    wp.atomic_max(max_solid_fraction, slot, qs_new / q_new)
 
     # ================================================================ utilities
 
@@ -1779,7 +1798,7 @@ def _build(opt: TwoPhaseOptions):
             out[k, 8] = f_d
 
     return _Kernels(real=real, Params=Params, fields=fields, face_names=faces, primitive_components=NPRIM,
-                    primitives=primitives, face_x=face_x, face_y=face_y, drain=drain, update=update,
+                    row_loop=row_loop, primitives=primitives, face_x=face_x, face_y=face_y, drain=drain, update=update,
                     initial_speed=initial_speed,
                     accumulate_maxima=accumulate_maxima, wet_bounds=wet_bounds, fill_ghosts_x=fill_ghosts_x, fill_ghosts_y=fill_ghosts_y,
                     probe_hypoplastic=probe_hypoplastic)
@@ -1792,6 +1811,7 @@ class _Kernels:
     fields: tuple
     face_names: tuple
     primitive_components: int
+    row_loop: bool  # per-cell kernels launched with a thread per row (build_two_phase)
     primitives: object
     face_x: object
     face_y: object

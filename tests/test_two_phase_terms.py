@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from warpflow.kernels.single_phase import SinglePhaseOptions
-from warpflow.kernels.two_phase import TwoPhaseOptions, build_two_phase
+from warpflow.kernels.two_phase import TwoPhaseOptions
 from warpflow.solver import Boundaries, SinglePhaseParameters, SinglePhaseSolver
 from warpflow.two_phase_solver import TwoPhaseParameters, TwoPhaseSolver
 
@@ -326,11 +326,10 @@ def test_pore_pressure_stays_within_the_liquefaction_bounds():
 
 
 def _probe(z, grad, slope, nu, **parameters):
-    opt = OPTIONS["full"]
-    k = build_two_phase(opt)
     import warp as wp
 
     s = solver("full", np.zeros((3, 3)), 1.0, **parameters)
+    k = s.kernels  # the probe of the solver's own build (its Params struct)
     out = wp.zeros((len(z), 9), dtype=wp.float64)
     wp.launch(k.probe_hypoplastic, dim=len(z), inputs=[
         wp.array(np.asarray(z, float), dtype=wp.float64), wp.array(np.asarray(grad, float), dtype=wp.float64),

@@ -104,7 +104,7 @@ class TwoPhaseSolver:
         self.boundaries = boundaries
         self.integrator = integrator
         self.device = wp.get_device(device)
-        self.kernels = build_two_phase(options)
+        self.kernels = build_two_phase(options, row_loop=self.device.is_cpu)
         self.real = self.kernels.real
         self.np_real = np.float64 if options.precision == "float64" else np.float32
         self.FIELDS = state_fields(options)
@@ -518,26 +518,28 @@ class TwoPhaseSolver:
         # (padded indices; GHOST = 2: always inside the padded array)
         halos = halo_rows(bands, r0, r1)
         pc0, pc1 = c0 + GHOST - 2, c1 + GHOST + 2
+        # per-cell kernels: a thread per cell, or per row where they loop over the columns (CPU)
+        cells = (lambda rows, cols: (rows, 1)) if k.row_loop else (lambda rows, cols: (rows, cols))
         for n, ((a, b), (src, base, dst)) in enumerate(zip(stages, plan)):
             last = n == len(stages) - 1
             si, sb, so = self._buffers[src], self._buffers[base], self._buffers[dst]
-            self._phase([(k.primitives, (e1 - e0 + 4, pc1 - pc0), [
-                si, g["zx"], g["zy"], self.params, self.prim, e0 + GHOST - 2, pc0]) for e0, e1 in halos])
-            self._phase([(k.face_x, (e1 - e0, c1 - c0 + 1), [
+            self._phase([(k.primitives, cells(e1 - e0 + 4, pc1 - pc0), [
+                si, g["zx"], g["zy"], self.params, self.prim, e0 + GHOST - 2, pc0, pc1 - pc0]) for e0, e1 in halos])
+            self._phase([(k.face_x, cells(e1 - e0, c1 - c0 + 1), [
                 si, self.prim, self._static[src], g["zx"], g["zy"], g["d_west"], g["d_east"], self.params, self.faces_x,
-                e0, c0]) for e0, e1 in halos], follows=True)
-            self._phase([(k.face_y, (e1 - e0 + 1, c1 - c0), [
+                e0, c0, c1 - c0 + 1]) for e0, e1 in halos], follows=True)
+            self._phase([(k.face_y, cells(e1 - e0 + 1, c1 - c0), [
                 si, self.prim, self._static[src], g["zx"], g["zy"], g["d_south"], g["d_north"], self.params, self.faces_y,
-                e0, c0]) for e0, e1 in halos], follows=True)
-            self._phase([(k.drain, (e1 - e0, c1 - c0), [
-                si, self.faces_x, self.faces_y, self.dt_arr, self.params, self.theta, e0, c0])
+                e0, c0, c1 - c0]) for e0, e1 in halos], follows=True)
+            self._phase([(k.drain, cells(e1 - e0, c1 - c0), [
+                si, self.faces_x, self.faces_y, self.dt_arr, self.params, self.theta, e0, c0, c1 - c0])
                 for e0, e1 in halos], follows=True)
-            self._phase([(k.update, (b1 - b0, c1 - c0), [
+            self._phase([(k.update, cells(b1 - b0, c1 - c0), [
                 si, self.prim, self._static[src], sb, self.faces_x, self.faces_y, self.theta,
                 g["zx"], g["zy"], g["zxx"], g["zxy"], g["zyy"], g["d_west"], g["d_east"], g["d_south"], g["d_north"],
                 self.dt_arr, self.real(a), self.real(b), self.params,
                 so, self._static[dst], self.speed_max, int(last),
-                self.negative_count, self.negative_mass, self.max_nu, b0, c0, slot])
+                self.negative_count, self.negative_mass, self.max_nu, b0, c0, c1 - c0, slot])
                 for slot, (b0, b1) in zip(range(0, REDUCTION_SLOTS, SLOT_STRIDE), bands)], follows=True)
             self._fill_ghosts(dst, bands)
         if self.max_depth is not None:
