@@ -87,12 +87,13 @@ _CACHE: dict[tuple[SinglePhaseOptions, bool], object] = {}
 def build_single_phase(options: SinglePhaseOptions, row_loop: bool = False):
     """Return (and cache per process) the kernels specialised for ``options``.
 
-    ``row_loop`` (CPU, one grid): the per-cell kernels (primitives, faces, drain, update) are
-    launched with one thread per row, which loops over the ``ncols`` columns; otherwise (CUDA,
-    batched) one thread per cell. On the CPU a thread is a call of the kernel function, which
-    copies its array arguments and divides the thread index into row and column: 8 % of the
-    update's time, once per cell instead of once per row. The results are the same."""
-    row_loop = bool(row_loop) and not options.batched
+    ``row_loop`` (CPU): the per-cell kernels (primitives, faces, drain, update) are launched
+    with one thread per row (of each member, batched), which loops over the ``ncols`` columns;
+    otherwise (CUDA) one thread per cell. On the CPU a thread is a call of the kernel function
+    that copies its array arguments and divides the thread index into row and column: per cell,
+    that cost more than a wet cell's arithmetic (a granular step at 256^2: 27.7 ms a thread per
+    cell, 16.0 ms a thread per row). The results are the same."""
+    row_loop = bool(row_loop)
     key = (options, row_loop)
     if key not in _CACHE:
         _CACHE[key] = _build(options, row_loop)
@@ -640,7 +641,8 @@ def _build(opt: SinglePhaseOptions, row_loop: bool):
         """Faces between columns i-1 and i (i = 0..nx) of interior row j; x is the normal."""
         if wp.static(batched):
             member, j, i_tid = wp.tid()
-            if params.dt[member] == wp.float64(0.0) or not in_member_region(params, member, j + row0, i_tid + col0, 0, 1):
+            member_row = j + row0  # within the member (in_member_region, per column below)
+            if params.dt[member] == wp.float64(0.0):
                 return
             p = params.members[member]
             j += member * params.rows
@@ -653,6 +655,9 @@ def _build(opt: SinglePhaseOptions, row_loop: bool):
         if wp.static(row_loop):
             i_last = col0 + ncols  # a row per thread (CPU: launched with one column; row_loop)
         for i in range(i_first, i_last):
+            if wp.static(batched):
+                if not in_member_region(params, member, member_row, i, 0, 1):
+                    continue
             row = j + G
             if dry_face(q[row, i + G - 1], jc[row, i + G - 1], q[row, i + G], jc[row, i + G], p):
                 write_dry_face(faces, j, i)
@@ -702,7 +707,8 @@ def _build(opt: SinglePhaseOptions, row_loop: bool):
         (the x code with the components swapped)."""
         if wp.static(batched):
             member, j, i_tid = wp.tid()
-            if params.dt[member] == wp.float64(0.0) or not in_member_region(params, member, j + row0, i_tid + col0, 1, 0):
+            member_row = j + row0  # within the member (in_member_region, per column below)
+            if params.dt[member] == wp.float64(0.0):
                 return
             p = params.members[member]
             base = member * params.rows  # the member's first padded row
@@ -719,6 +725,9 @@ def _build(opt: SinglePhaseOptions, row_loop: bool):
         if wp.static(row_loop):
             i_last = col0 + ncols  # a row per thread (CPU: launched with one column; row_loop)
         for i in range(i_first, i_last):
+            if wp.static(batched):
+                if not in_member_region(params, member, member_row, i, 1, 0):
+                    continue
             col = i + G
             if dry_face(q[j + G - 1, col], jc[j + G - 1, col], q[j + G, col], jc[j + G, col], p):
                 write_dry_face(faces, j, i)
@@ -765,7 +774,8 @@ def _build(opt: SinglePhaseOptions, row_loop: bool):
         outgoing mass flux a cell can pay this sub-step, so depths never become negative."""
         if wp.static(batched):
             member, j, i_tid = wp.tid()
-            if params.dt[member] == wp.float64(0.0) or not in_member_region(params, member, j + row0, i_tid + col0, 0, 0):
+            member_row = j + row0  # within the member (in_member_region, per column below)
+            if params.dt[member] == wp.float64(0.0):
                 return
             p = params.members[member]
             j += member * params.rows
@@ -779,6 +789,9 @@ def _build(opt: SinglePhaseOptions, row_loop: bool):
         if wp.static(row_loop):
             i_last = col0 + ncols  # a row per thread (CPU: launched with one column; row_loop)
         for i in range(i_first, i_last):
+            if wp.static(batched):
+                if not in_member_region(params, member, member_row, i, 0, 0):
+                    continue
             dt = real(dt_arr[member])
             out = (wp.max(fx[0, j, i + 1], real(0.0)) + wp.max(-fx[0, j, i], real(0.0))) * p.inv_dx
             out += (wp.max(fy[0, j + 1, i], real(0.0)) + wp.max(-fy[0, j, i], real(0.0))) * p.inv_dy
@@ -825,8 +838,7 @@ def _build(opt: SinglePhaseOptions, row_loop: bool):
         from its own CPU thread (Warp's CPU atomics are not atomic across threads)."""
         if wp.static(batched):
             member, jj, ii_tid = wp.tid()
-            if not in_member_region(params, member, jj + row0, ii_tid + col0, 0, 0):
-                return
+            member_row = jj + row0  # within the member (in_member_region, per column below)
             p = params.members[member]
             base = member * params.rows  # the member's first padded row
             end = base + params.rows - G  # one past its last interior row
@@ -844,6 +856,9 @@ def _build(opt: SinglePhaseOptions, row_loop: bool):
         if wp.static(row_loop):
             ii_last = col0 + ncols  # a row per thread (CPU: launched with one column; row_loop)
         for ii in range(ii_first, ii_last):
+            if wp.static(batched):
+                if not in_member_region(params, member, member_row, ii, 0, 0):
+                    continue
             j = jj + G
             i = ii + G
             dt = real(dt_arr[member])

@@ -76,7 +76,7 @@ class BatchedSinglePhaseSolver:
         self.boundaries = boundaries
         self.integrator = integrator
         self.device = wp.get_device(device)
-        self.kernels = build_single_phase(self.options)
+        self.kernels = build_single_phase(self.options, row_loop=self.device.is_cpu)
         self.real = self.kernels.real
         self.np_real = np.float64 if options.precision == "float64" else np.float32
         z = np.asarray(z, dtype=np.float64)
