@@ -1134,38 +1134,44 @@ def _build(opt: SinglePhaseOptions, row_loop: bool):
         zx: wp.array2d(dtype=real), zy: wp.array2d(dtype=real), params: ParamsArg,
         time: wp.array(dtype=wp.float64), arrival_depth: real,
         max_depth: wp.array2d(dtype=real), max_speed: wp.array2d(dtype=real),
-        arrival_time: wp.array2d(dtype=wp.float64), row0: int, col0: int,
+        arrival_time: wp.array2d(dtype=wp.float64), row0: int, col0: int, ncols: int,
     ):
         """Hazard maxima on the device after every step: max depth, max 3-D speed, and the first
         time the depth exceeded ``arrival_depth`` (negative while never reached)."""
         if wp.static(batched):
-            member, jj, ii = wp.tid()
-            if not in_member_region(params, member, jj + row0, ii + col0, 0, 0):
-                return
+            member, jj, ii_tid = wp.tid()
+            member_row = jj + row0  # within the member (in_member_region, per column below)
             p = params.members[member]
             jj += member * params.rows
         else:
-            jj, ii = wp.tid()
+            jj, ii_tid = wp.tid()
             member = int(0)
             p = params
         jj += row0
-        ii += col0
         j = jj + G
-        i = ii + G
-        if q[j, i] == real(0.0):
-            return  # depth and speed 0: no maximum changes (they start at 0), no arrival
-        gx = zx[j, i]
-        gy = zy[j, i]
-        jac = normal_c_inv(gx, gy)
-        h = q[j, i] / jac
-        vx = desingularised_velocity(h, mx[j, i] / jac, p)
-        vy = desingularised_velocity(h, my[j, i] / jac, p)
-        vz = gx * vx + gy * vy
-        speed = wp.sqrt(vx * vx + vy * vy + vz * vz)
-        max_depth[jj, ii] = wp.max(max_depth[jj, ii], h)
-        max_speed[jj, ii] = wp.max(max_speed[jj, ii], speed)
-        if h > arrival_depth and arrival_time[jj, ii] < wp.float64(0.0):
-            arrival_time[jj, ii] = time[member]
+        ii_first = ii_tid + col0
+        ii_last = ii_first + 1  # a cell per thread (CUDA)
+        if wp.static(row_loop):
+            ii_last = col0 + ncols  # a row per thread (CPU: launched with one column; row_loop)
+        for ii in range(ii_first, ii_last):
+            if wp.static(batched):
+                if not in_member_region(params, member, member_row, ii, 0, 0):
+                    continue
+            i = ii + G
+            if q[j, i] == real(0.0):
+                continue  # depth and speed 0: no maximum changes (they start at 0), no arrival
+            gx = zx[j, i]
+            gy = zy[j, i]
+            jac = normal_c_inv(gx, gy)
+            h = q[j, i] / jac
+            vx = desingularised_velocity(h, mx[j, i] / jac, p)
+            vy = desingularised_velocity(h, my[j, i] / jac, p)
+            vz = gx * vx + gy * vy
+            speed = wp.sqrt(vx * vx + vy * vy + vz * vz)
+            max_depth[jj, ii] = wp.max(max_depth[jj, ii], h)
+            max_speed[jj, ii] = wp.max(max_speed[jj, ii], speed)
+            if h > arrival_depth and arrival_time[jj, ii] < wp.float64(0.0):
+                arrival_time[jj, ii] = time[member]
 
     @wp.kernel(module=module)
     def wet_bounds(q: wp.array2d(dtype=real), bounds: wp.array(dtype=wp.int32)):

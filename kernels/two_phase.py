@@ -1624,28 +1624,32 @@ def _build(opt: TwoPhaseOptions, row_loop: bool):
         state: wp.array3d(dtype=real), zx: wp.array2d(dtype=real), zy: wp.array2d(dtype=real), p: Params,
         time: wp.array(dtype=wp.float64), arrival_depth: real,
         max_depth: wp.array2d(dtype=real), max_speed: wp.array2d(dtype=real),
-        arrival_time: wp.array2d(dtype=wp.float64), row0: int, col0: int,
+        arrival_time: wp.array2d(dtype=wp.float64), row0: int, col0: int, ncols: int,
     ):
         """Hazard maxima after every step: depth, 3-D speed of the mixture (mass-weighted mean of
         the phase velocities), and the first time the depth exceeded ``arrival_depth``."""
-        jj, ii = wp.tid()
+        jj, ii_tid = wp.tid()
         jj += row0
-        ii += col0
         j = jj + G
-        i = ii + G
-        cell = load_cell(state, zx, zy, j, i, p)
-        h = cell[C_H]
-        nus = cell[C_NU]
-        ws = p.r * nus
-        wf = real(1.0) - nus
-        vx = (ws * cell[C_VSN] + wf * cell[C_VFN]) / (ws + wf)
-        vy = (ws * cell[C_VST] + wf * cell[C_VFT]) / (ws + wf)
-        vz = zx[j, i] * vx + zy[j, i] * vy
-        speed = wp.sqrt(vx * vx + vy * vy + vz * vz)
-        max_depth[jj, ii] = wp.max(max_depth[jj, ii], h)
-        max_speed[jj, ii] = wp.max(max_speed[jj, ii], speed)
-        if h > arrival_depth and arrival_time[jj, ii] < wp.float64(0.0):
-            arrival_time[jj, ii] = time[0]
+        ii_first = ii_tid + col0
+        ii_last = ii_first + 1  # a cell per thread (CUDA)
+        if wp.static(row_loop):
+            ii_last = col0 + ncols  # a row per thread (CPU: launched with one column; row_loop)
+        for ii in range(ii_first, ii_last):
+            i = ii + G
+            cell = load_cell(state, zx, zy, j, i, p)
+            h = cell[C_H]
+            nus = cell[C_NU]
+            ws = p.r * nus
+            wf = real(1.0) - nus
+            vx = (ws * cell[C_VSN] + wf * cell[C_VFN]) / (ws + wf)
+            vy = (ws * cell[C_VST] + wf * cell[C_VFT]) / (ws + wf)
+            vz = zx[j, i] * vx + zy[j, i] * vy
+            speed = wp.sqrt(vx * vx + vy * vy + vz * vz)
+            max_depth[jj, ii] = wp.max(max_depth[jj, ii], h)
+            max_speed[jj, ii] = wp.max(max_speed[jj, ii], speed)
+            if h > arrival_depth and arrival_time[jj, ii] < wp.float64(0.0):
+                arrival_time[jj, ii] = time[0]
 
     @wp.kernel(module=module)
     def wet_bounds(state: wp.array3d(dtype=real), bounds: wp.array(dtype=wp.int32)):

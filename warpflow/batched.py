@@ -249,9 +249,10 @@ class BatchedSinglePhaseSolver:
         self.arrival_depth = self.real(arrival_depth)
         self._set_regions(np.tile(np.array(self.full_region()), (self.members, 1)))
         s = self.state
-        wp.launch(self.kernels.accumulate_maxima, dim=(self.members, self.ny, self.nx), inputs=[
-            s["q"], s["mx"], s["my"], self.geometry["zx"], self.geometry["zy"], self.batch, self.time_arr,
-            self.arrival_depth, self.max_depth, self.max_speed, self.arrival_time, 0, 0], device=self.device)
+        wp.launch(self.kernels.accumulate_maxima, dim=(self.members, self.ny, 1 if self.kernels.row_loop else self.nx),
+                  inputs=[s["q"], s["mx"], s["my"], self.geometry["zx"], self.geometry["zy"], self.batch, self.time_arr,
+                          self.arrival_depth, self.max_depth, self.max_speed, self.arrival_time, 0, 0, self.nx],
+                  device=self.device)
 
     # ------------------------------------------------------------------ stepping
 

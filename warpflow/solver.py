@@ -519,9 +519,9 @@ class SinglePhaseSolver:
 
     def _accumulate(self):
         s = self.state
-        self.wp.launch(self.kernels.accumulate_maxima, dim=(self.ny, self.nx), inputs=[
+        self.wp.launch(self.kernels.accumulate_maxima, dim=(self.ny, 1 if self.kernels.row_loop else self.nx), inputs=[
             s["q"], s["mx"], s["my"], self.geometry["zx"], self.geometry["zy"], self.params,
-            self.time_arr, self.arrival_depth, self.max_depth, self.max_speed, self.arrival_time, 0, 0],
+            self.time_arr, self.arrival_depth, self.max_depth, self.max_speed, self.arrival_time, 0, 0, self.nx],
             device=self.device)
 
     def maxima(self) -> dict[str, np.ndarray]:
@@ -643,9 +643,9 @@ class SinglePhaseSolver:
             self._fill_ghosts(dst, bands)
         if self.max_depth is not None:
             s = self.state
-            self._phase([(k.accumulate_maxima, dim(b1 - b0, c1 - c0), [
+            self._phase([(k.accumulate_maxima, cells(b1 - b0, c1 - c0), [
                 s["q"], s["mx"], s["my"], g["zx"], g["zy"], arg, self.time_arr, self.arrival_depth,
-                self.max_depth, self.max_speed, self.arrival_time, b0, c0]) for b0, b1 in bands], follows=True)
+                self.max_depth, self.max_speed, self.arrival_time, b0, c0, c1 - c0]) for b0, b1 in bands], follows=True)
 
     def _clock_launch(self):
         """The launch that picks dt and advances time (one clock)."""

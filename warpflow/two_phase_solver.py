@@ -422,9 +422,9 @@ class TwoPhaseSolver:
         self._accumulate()
 
     def _accumulate(self):
-        self.wp.launch(self.kernels.accumulate_maxima, dim=(self.ny, self.nx), inputs=[
+        self.wp.launch(self.kernels.accumulate_maxima, dim=(self.ny, 1 if self.kernels.row_loop else self.nx), inputs=[
             self.state, self.geometry["zx"], self.geometry["zy"], self.params,
-            self.time_arr, self.arrival_depth, self.max_depth, self.max_speed, self.arrival_time, 0, 0],
+            self.time_arr, self.arrival_depth, self.max_depth, self.max_speed, self.arrival_time, 0, 0, self.nx],
             device=self.device)
 
     def maxima(self) -> dict[str, np.ndarray]:
@@ -543,9 +543,9 @@ class TwoPhaseSolver:
                 for slot, (b0, b1) in zip(range(0, REDUCTION_SLOTS, SLOT_STRIDE), bands)], follows=True)
             self._fill_ghosts(dst, bands)
         if self.max_depth is not None:
-            self._phase([(k.accumulate_maxima, (b1 - b0, c1 - c0), [
+            self._phase([(k.accumulate_maxima, cells(b1 - b0, c1 - c0), [
                 self.state, g["zx"], g["zy"], self.params, self.time_arr, self.arrival_depth,
-                self.max_depth, self.max_speed, self.arrival_time, b0, c0]) for b0, b1 in bands], follows=True)
+                self.max_depth, self.max_speed, self.arrival_time, b0, c0, c1 - c0]) for b0, b1 in bands], follows=True)
 
     def step(self, t_target: float):
         """One full Runge-Kutta step; dt [s] is CFL-limited and shortened to land on t_target [s]."""
