@@ -98,3 +98,19 @@ def make_obstructed(real, module=None):
         return h_inner == real(0.0) and (bed_inner > d_own or (h_other <= dry_depth and d_other < real(0.0)))
 
     return obstructed
+
+
+def make_columns_end(row_loop: bool, module=None):
+    """Return the ``@wp.func`` columns_end(first, col0, ncols): one past the last column of a
+    per-cell kernel's thread that starts at column ``first``. Without ``row_loop`` (CUDA) the
+    thread computes its own cell; with it (CPU) the kernels are launched with one column and each
+    thread loops over the rest of its row, the ``ncols`` columns from ``col0`` (a CPU thread is a
+    call of the kernel function: per cell, it cost more than the cell's arithmetic)."""
+
+    @wp.func(module=module)
+    def columns_end(first: int, col0: int, ncols: int) -> int:
+        if wp.static(row_loop):
+            return col0 + ncols
+        return first + 1
+
+    return columns_end

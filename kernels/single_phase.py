@@ -52,7 +52,7 @@ from dataclasses import dataclass
 
 import warp as wp
 
-from .limiters import make_limiter, make_metric_gradient, make_obstructed
+from .limiters import make_columns_end, make_limiter, make_metric_gradient, make_obstructed
 
 GHOST = 2
 FACE_COMPONENTS = 9
@@ -121,6 +121,7 @@ def _build(opt: SinglePhaseOptions, row_loop: bool):
     limited = make_limiter(real, opt.limiter, opt.theta, module=module)
     metric_gradient = make_metric_gradient(real, module=module)  # conservative pressure's grad c (EXT-2)
     obstructed = make_obstructed(real, module=module)  # blocked faces of the update (BUG-10)
+    columns_end = make_columns_end(row_loop, module=module)  # per-cell threads' columns (row_loop)
     vec4 = wp.types.vector(length=4, dtype=real)
 
     class Params:
@@ -612,11 +613,7 @@ def _build(opt: SinglePhaseOptions, row_loop: bool):
             j, i_tid = wp.tid()
             p = params
         j += row0
-        i_first = i_tid + col0
-        i_last = i_first + 1  # a cell per thread (CUDA)
-        if wp.static(row_loop):
-            i_last = col0 + ncols  # a row per thread (CPU: launched with one column; row_loop)
-        for i in range(i_first, i_last):
+        for i in range(i_tid + col0, columns_end(i_tid + col0, col0, ncols)):
             if q[j, i] == real(0.0):
                 vx[j, i] = real(0.0)
                 vy[j, i] = real(0.0)
@@ -650,11 +647,7 @@ def _build(opt: SinglePhaseOptions, row_loop: bool):
             j, i_tid = wp.tid()
             p = params
         j += row0
-        i_first = i_tid + col0
-        i_last = i_first + 1  # a cell per thread (CUDA)
-        if wp.static(row_loop):
-            i_last = col0 + ncols  # a row per thread (CPU: launched with one column; row_loop)
-        for i in range(i_first, i_last):
+        for i in range(i_tid + col0, columns_end(i_tid + col0, col0, ncols)):
             if wp.static(batched):
                 if not in_member_region(params, member, member_row, i, 0, 1):
                     continue
@@ -720,11 +713,7 @@ def _build(opt: SinglePhaseOptions, row_loop: bool):
             base = int(0)
             rows = q.shape[0]
         j += row0
-        i_first = i_tid + col0
-        i_last = i_first + 1  # a cell per thread (CUDA)
-        if wp.static(row_loop):
-            i_last = col0 + ncols  # a row per thread (CPU: launched with one column; row_loop)
-        for i in range(i_first, i_last):
+        for i in range(i_tid + col0, columns_end(i_tid + col0, col0, ncols)):
             if wp.static(batched):
                 if not in_member_region(params, member, member_row, i, 1, 0):
                     continue
@@ -784,11 +773,7 @@ def _build(opt: SinglePhaseOptions, row_loop: bool):
             member = int(0)
             p = params
         j += row0
-        i_first = i_tid + col0
-        i_last = i_first + 1  # a cell per thread (CUDA)
-        if wp.static(row_loop):
-            i_last = col0 + ncols  # a row per thread (CPU: launched with one column; row_loop)
-        for i in range(i_first, i_last):
+        for i in range(i_tid + col0, columns_end(i_tid + col0, col0, ncols)):
             if wp.static(batched):
                 if not in_member_region(params, member, member_row, i, 0, 0):
                     continue
@@ -851,11 +836,7 @@ def _build(opt: SinglePhaseOptions, row_loop: bool):
             base = int(0)
             end = q_in.shape[0] - G
         jj += row0
-        ii_first = ii_tid + col0
-        ii_last = ii_first + 1  # a cell per thread (CUDA)
-        if wp.static(row_loop):
-            ii_last = col0 + ncols  # a row per thread (CPU: launched with one column; row_loop)
-        for ii in range(ii_first, ii_last):
+        for ii in range(ii_tid + col0, columns_end(ii_tid + col0, col0, ncols)):
             if wp.static(batched):
                 if not in_member_region(params, member, member_row, ii, 0, 0):
                     continue
@@ -1149,11 +1130,7 @@ def _build(opt: SinglePhaseOptions, row_loop: bool):
             p = params
         jj += row0
         j = jj + G
-        ii_first = ii_tid + col0
-        ii_last = ii_first + 1  # a cell per thread (CUDA)
-        if wp.static(row_loop):
-            ii_last = col0 + ncols  # a row per thread (CPU: launched with one column; row_loop)
-        for ii in range(ii_first, ii_last):
+        for ii in range(ii_tid + col0, columns_end(ii_tid + col0, col0, ncols)):
             if wp.static(batched):
                 if not in_member_region(params, member, member_row, ii, 0, 0):
                     continue

@@ -55,7 +55,7 @@ from dataclasses import dataclass
 
 import warp as wp
 
-from .limiters import make_limiter, make_metric_gradient, make_obstructed
+from .limiters import make_columns_end, make_limiter, make_metric_gradient, make_obstructed
 
 GHOST = 2
 NCELL = 15  # components of a cell's primitives (vecC, the C_* indices of _build)
@@ -158,6 +158,8 @@ def _build(opt: TwoPhaseOptions, row_loop: bool):
     limited = make_limiter(real, opt.limiter, opt.theta, module=module)
     metric_gradient = make_metric_gradient(real, module=module)  # conservative pressure's grad c (EXT-2)
     obstructed = make_obstructed(real, module=module)  # blocked faces of the update (BUG-10)
+    columns_end = make_columns_end(row_loop, module=module)  # per-cell threads' columns (row_loop)
+
 
     # ----------------------------------------------------------- component indices
     fields = state_fields(opt)
@@ -970,11 +972,7 @@ def _build(opt: TwoPhaseOptions, row_loop: bool):
         cell, so all readers see the same value)."""
         j, i = wp.tid()
         row = j + row0
-        col_first = i + col0
-        col_last = col_first + 1  # a cell per thread (CUDA)
-        if wp.static(row_loop):
-            col_last = col0 + ncols  # a row per thread (CPU: launched with one column; row_loop)
-        for col in range(col_first, col_last):
+        for col in range(i + col0, columns_end(i + col0, col0, ncols)):
             cell = load_cell(state, zx, zy, row, col, p)
             for k in range(NSTORED):
                 prim[k, row, col] = cell[STORED[k]]
@@ -1001,11 +999,7 @@ def _build(opt: TwoPhaseOptions, row_loop: bool):
             """Faces between cells k-1 and k along the normal (k = 0..n) of one interior line."""
             j, i_tid = wp.tid()
             j += row0
-            i_first = i_tid + col0
-            i_last = i_first + 1  # a cell per thread (CUDA)
-            if wp.static(row_loop):
-                i_last = col0 + ncols  # a row per thread (CPU: launched with one column; row_loop)
-            for i in range(i_first, i_last):
+            for i in range(i_tid + col0, columns_end(i_tid + col0, col0, ncols)):
                 row = j + G - 2 * DR
                 col = i + G - 2 * DC
                 inv_dn = p.inv_dx
@@ -1079,11 +1073,7 @@ def _build(opt: TwoPhaseOptions, row_loop: bool):
         outgoing phase-mass flux a cell can pay this sub-step, so no phase mass turns negative."""
         j, i_tid = wp.tid()
         j += row0
-        i_first = i_tid + col0
-        i_last = i_first + 1  # a cell per thread (CUDA)
-        if wp.static(row_loop):
-            i_last = col0 + ncols  # a row per thread (CPU: launched with one column; row_loop)
-        for i in range(i_first, i_last):
+        for i in range(i_tid + col0, columns_end(i_tid + col0, col0, ncols)):
             dt = real(dt_arr[0]) * p.inv_time_scale
             for phase in range(2):
                 k = K_MS + phase
@@ -1207,11 +1197,7 @@ def _build(opt: TwoPhaseOptions, row_loop: bool):
         Reductions go to element ``slot`` of their arrays (one per band of rows, as single_phase)."""
         jj, ii_tid = wp.tid()
         jj += row0
-        ii_first = ii_tid + col0
-        ii_last = ii_first + 1  # a cell per thread (CUDA)
-        if wp.static(row_loop):
-            ii_last = col0 + ncols  # a row per thread (CPU: launched with one column; row_loop)
-        for ii in range(ii_first, ii_last):
+        for ii in range(ii_tid + col0, columns_end(ii_tid + col0, col0, ncols)):
             j = jj + G
             i = ii + G
             dt = real(dt_arr[0]) * p.inv_time_scale
@@ -1631,11 +1617,7 @@ def _build(opt: TwoPhaseOptions, row_loop: bool):
         jj, ii_tid = wp.tid()
         jj += row0
         j = jj + G
-        ii_first = ii_tid + col0
-        ii_last = ii_first + 1  # a cell per thread (CUDA)
-        if wp.static(row_loop):
-            ii_last = col0 + ncols  # a row per thread (CPU: launched with one column; row_loop)
-        for ii in range(ii_first, ii_last):
+        for ii in range(ii_tid + col0, columns_end(ii_tid + col0, col0, ncols)):
             i = ii + G
             cell = load_cell(state, zx, zy, j, i, p)
             h = cell[C_H]
