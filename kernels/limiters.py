@@ -1,6 +1,6 @@
-"""Slope limiters for the piecewise-linear reconstruction (MODEL.md §5.2), and the two small
-rules both kernels (single_phase, two_phase) share: the limited metric gradient and the
-obstructed-face test.
+"""Slope limiters for the piecewise-linear reconstruction (MODEL.md §5.2), and what both
+kernels (single_phase, two_phase) share: the limited metric gradient, the obstructed-face test
+and the per-cell kernels' columns (a row per CPU thread, a cell per CUDA thread).
 
 Every limiter has one signature, ``limited_difference(backward, forward) -> real``: it takes the
 backward and forward differences of a cell value and returns the limited difference across the
@@ -8,6 +8,12 @@ cell, so a face value is ``u +- 0.5 * limited_difference(u - u_left, u_right - u
 interchangeable at kernel-build time; the choice never becomes a per-cell branch.
 """
 
+
+import inspect
+import linecache
+import re
+import sys
+import textwrap
 
 import warp as wp
 
@@ -114,3 +120,85 @@ def make_columns_end(row_loop: bool, module=None):
         return first + 1
 
     return columns_end
+
+
+_LOOP = re.compile(r"^(\s*)for (\w+) in range\((.+?), columns_end\(.*\)\):\s*$")
+
+
+def make_cell_kernel(row_loop: bool, module=None):
+    """Return the decorator of the per-cell kernels: ``wp.kernel(func, module=module)`` of a
+    kernel whose cells are ``for i in range(FIRST, columns_end(...)):``. With ``row_loop`` (CPU)
+    that loop runs over the rest of the thread's row. Without it (CUDA) the kernel is built from
+    the same source with the loop unrolled by hand: ``i = FIRST`` and its body, each ``continue``
+    of the loop a ``return``. That is the code a thread per cell always was; a loop of one trip
+    cost 17 % of a granular step on the CPU (33.0 against 28.2 ms at 256^2), and the CUDA
+    compiler is the same kind."""
+
+    pending = []  # (namespace, original function) of the unrolled kernels (resolve)
+
+    def cell_kernel(func, name=None):
+        if not row_loop:
+            # the names the source may use: the defining scopes' locals at this point (the
+            # argument annotations are evaluated there, they are not closure variables)
+            scopes = {}
+            frame = sys._getframe(1)
+            while frame is not None and frame.f_code.co_name != "<module>":
+                scopes = {**frame.f_locals, **scopes}
+                frame = frame.f_back
+            original = func
+            func = _without_row_loop(func, scopes)
+            pending.append((func.__globals__, original))
+        return wp.kernel(func, name=name, module=module)
+
+    def resolve():
+        """Give the unrolled kernels the closure variables their originals had; call once the
+        builder has defined everything (a kernel may call a function defined after it: Warp
+        resolves the names only when it compiles the module)."""
+        for namespace, original in pending:
+            for free, cell in zip(original.__code__.co_freevars, original.__closure__ or ()):
+                try:
+                    namespace[free] = cell.cell_contents
+                except ValueError:  # never assigned (e.g. in_member_region of a one-grid build):
+                    pass  # only in branches wp.static removes
+
+    cell_kernel.resolve = resolve
+    return cell_kernel
+
+
+def _without_row_loop(func, scopes):
+    """``func`` with its row loop (see make_cell_kernel) replaced by its body for one cell, built
+    with the names of ``scopes`` (the defining functions' locals) besides its globals."""
+    src = textwrap.dedent(inspect.getsource(func))
+    lines = [line for line in src.splitlines() if not line.lstrip().startswith("@")]
+    loops = [k for k, line in enumerate(lines) if _LOOP.match(line)]
+    if len(loops) != 1:
+        raise ValueError(f"{func.__name__}: expected one 'for ... in range(..., columns_end(...)):' loop, "
+                         f"found {len(loops)}")
+    k = loops[0]
+    indent, var, first = _LOOP.match(lines[k]).groups()
+    out = lines[:k] + [f"{indent}{var} = {first}"]
+    inner = []  # indents of loops nested in the row loop (their continue is their own)
+    body_end = len(lines)
+    for j in range(k + 1, len(lines)):
+        line = lines[j]
+        if line.strip() and len(line) - len(line.lstrip()) <= len(indent):
+            body_end = j
+            break
+        depth = len(line) - len(line.lstrip())
+        stripped = line.strip()
+        if stripped:
+            inner = [d for d in inner if d < depth]  # the loops this line is still inside
+        if stripped.startswith(("for ", "while ")):
+            inner.append(depth)
+        if stripped == "continue" or stripped.startswith(("continue ", "continue#")):
+            if inner:
+                raise ValueError(f"{func.__name__}: a continue inside a loop nested in the row loop")
+            line = line.replace("continue", "return", 1)
+        out.append(line[4:] if line.startswith(indent + "    ") else line)
+    out += lines[body_end:]
+    source = "\n".join(out) + "\n"
+    namespace = {**func.__globals__, **scopes}  # closure variables: make_cell_kernel's resolve()
+    filename = f"<warpflow cell kernel {func.__module__}.{func.__qualname__} {id(func):x}>"
+    linecache.cache[filename] = (len(source), None, source.splitlines(True), filename)  # for inspect.getsource
+    exec(compile(source, filename, "exec"), namespace)
+    return namespace[func.__name__]

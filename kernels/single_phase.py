@@ -52,7 +52,7 @@ from dataclasses import dataclass
 
 import warp as wp
 
-from .limiters import make_columns_end, make_limiter, make_metric_gradient, make_obstructed
+from .limiters import make_cell_kernel, make_columns_end, make_limiter, make_metric_gradient, make_obstructed
 
 GHOST = 2
 FACE_COMPONENTS = 9
@@ -122,6 +122,7 @@ def _build(opt: SinglePhaseOptions, row_loop: bool):
     metric_gradient = make_metric_gradient(real, module=module)  # conservative pressure's grad c (EXT-2)
     obstructed = make_obstructed(real, module=module)  # blocked faces of the update (BUG-10)
     columns_end = make_columns_end(row_loop, module=module)  # per-cell threads' columns (row_loop)
+    cell_kernel = make_cell_kernel(row_loop, module=module)  # their kernels: a row or a cell per thread
     vec4 = wp.types.vector(length=4, dtype=real)
 
     class Params:
@@ -592,7 +593,7 @@ def _build(opt: SinglePhaseOptions, row_loop: bool):
         ann_x[j, i] = ck * ck * (real(1.0) + gy * gy)
         ann_y[j, i] = ck * ck * (real(1.0) + gx * gx)
 
-    @wp.kernel(module=module)
+    @cell_kernel
     def primitives(
         q: wp.array2d(dtype=real), mx: wp.array2d(dtype=real), my: wp.array2d(dtype=real),
         zx: wp.array2d(dtype=real), zy: wp.array2d(dtype=real),
@@ -627,7 +628,7 @@ def _build(opt: SinglePhaseOptions, row_loop: bool):
             vy[j, i] = w
             rs[j, i] = riemann_speed(hk, u, w, zx[j, i], zy[j, i], cc[j, i], p)
 
-    @wp.kernel(module=module)
+    @cell_kernel
     def face_x(
         q: wp.array2d(dtype=real), vx: wp.array2d(dtype=real), vy: wp.array2d(dtype=real),
         static_flags: wp.array2d(dtype=wp.int32),
@@ -688,7 +689,7 @@ def _build(opt: SinglePhaseOptions, row_loop: bool):
             faces[7, j, i] = br
             faces[8, j, i] = moment_r
 
-    @wp.kernel(module=module)
+    @cell_kernel
     def face_y(
         q: wp.array2d(dtype=real), vx: wp.array2d(dtype=real), vy: wp.array2d(dtype=real),
         static_flags: wp.array2d(dtype=wp.int32),
@@ -754,7 +755,7 @@ def _build(opt: SinglePhaseOptions, row_loop: bool):
             faces[7, j, i] = br
             faces[8, j, i] = moment_r
 
-    @wp.kernel(module=module)
+    @cell_kernel
     def drain(
         q: wp.array2d(dtype=real), fx: wp.array3d(dtype=real), fy: wp.array3d(dtype=real),
         dt_arr: wp.array(dtype=wp.float64), params: ParamsArg, theta: wp.array2d(dtype=real), row0: int, col0: int, ncols: int,
@@ -798,7 +799,7 @@ def _build(opt: SinglePhaseOptions, row_loop: bool):
             return theta_plus_side
         return wp.min(theta_minus_side, theta_plus_side)
 
-    @wp.kernel(module=module)
+    @cell_kernel
     def update(
         q_in: wp.array2d(dtype=real), mx_in: wp.array2d(dtype=real), my_in: wp.array2d(dtype=real),
         static_in: wp.array2d(dtype=wp.int32), q_base: wp.array2d(dtype=real), mx_base: wp.array2d(dtype=real), my_base: wp.array2d(dtype=real),
@@ -1109,7 +1110,7 @@ def _build(opt: SinglePhaseOptions, row_loop: bool):
         vy = desingularised_velocity(h, my[j, i] / jac, p)
         wp.atomic_max(speed_max, slot, cell_speed(h, vx, vy, zx[j, i], zy[j, i], p))
 
-    @wp.kernel(module=module)
+    @cell_kernel
     def accumulate_maxima(
         q: wp.array2d(dtype=real), mx: wp.array2d(dtype=real), my: wp.array2d(dtype=real),
         zx: wp.array2d(dtype=real), zy: wp.array2d(dtype=real), params: ParamsArg,
@@ -1252,6 +1253,7 @@ def _build(opt: SinglePhaseOptions, row_loop: bool):
         my[jg, i] = my_ghost
         static_flags[jg, i] = static_flags[jsrc, i]
 
+    cell_kernel.resolve()  # the per-cell kernels' closure variables, now all defined
     return _Kernels(real=real, Params=Params, Batch=Batch, row_loop=row_loop, cell_metrics=cell_metrics, primitives=primitives,
                     face_x=face_x, face_y=face_y, drain=drain, update=update,
                     initial_speed=initial_speed, accumulate_maxima=accumulate_maxima, wet_bounds=wet_bounds,

@@ -55,7 +55,7 @@ from dataclasses import dataclass
 
 import warp as wp
 
-from .limiters import make_columns_end, make_limiter, make_metric_gradient, make_obstructed
+from .limiters import make_cell_kernel, make_columns_end, make_limiter, make_metric_gradient, make_obstructed
 
 GHOST = 2
 NCELL = 15  # components of a cell's primitives (vecC, the C_* indices of _build)
@@ -159,6 +159,7 @@ def _build(opt: TwoPhaseOptions, row_loop: bool):
     metric_gradient = make_metric_gradient(real, module=module)  # conservative pressure's grad c (EXT-2)
     obstructed = make_obstructed(real, module=module)  # blocked faces of the update (BUG-10)
     columns_end = make_columns_end(row_loop, module=module)  # per-cell threads' columns (row_loop)
+    cell_kernel = make_cell_kernel(row_loop, module=module)  # their kernels: a row or a cell per thread
 
 
     # ----------------------------------------------------------- component indices
@@ -962,7 +963,7 @@ def _build(opt: TwoPhaseOptions, row_loop: bool):
                 out[K_E] = real(0.0)
         return out
 
-    @wp.kernel(module=module)
+    @cell_kernel
     def primitives(state: wp.array3d(dtype=real), zx: wp.array2d(dtype=real), zy: wp.array2d(dtype=real),
                    p: Params, prim: wp.array3d(dtype=real), row0: int, col0: int, ncols: int):
         """Per stage, every cell the stage's stencils read (padded rows and columns from ``row0``,
@@ -1058,14 +1059,14 @@ def _build(opt: TwoPhaseOptions, row_loop: bool):
                 for k in range(NFACE):
                     faces[k, j, i] = out[k]
 
-        return wp.kernel(face, name="face_x" if normal_x else "face_y", module=module)
+        return cell_kernel(face, name="face_x" if normal_x else "face_y")
 
     face_x = make_face_kernel(True)
     face_y = make_face_kernel(False)
 
     # ================================================================ positivity
 
-    @wp.kernel(module=module)
+    @cell_kernel
     def drain(state: wp.array3d(dtype=real), fx: wp.array3d(dtype=real), fy: wp.array3d(dtype=real),
               dt_arr: wp.array(dtype=wp.float64), p: Params, theta: wp.array3d(dtype=real),
               row0: int, col0: int, ncols: int):
@@ -1176,7 +1177,7 @@ def _build(opt: TwoPhaseOptions, row_loop: bool):
         """No mass of either phase (masses are never negative)."""
         return state[F_QS, row, col] + state[F_QF, row, col] == real(0.0)
 
-    @wp.kernel(module=module)
+    @cell_kernel
     def update(
         state_in: wp.array3d(dtype=real), prim: wp.array3d(dtype=real), static_in: wp.array2d(dtype=wp.int32),
         state_base: wp.array3d(dtype=real),
@@ -1605,7 +1606,7 @@ def _build(opt: TwoPhaseOptions, row_loop: bool):
         wp.atomic_max(speed_max, 0, cell_speed(cell[C_H], cell[C_VSN], cell[C_VST], cell[C_VFN], cell[C_VFT],
                                                cell[C_E], zx[j, i], zy[j, i], p))
 
-    @wp.kernel(module=module)
+    @cell_kernel
     def accumulate_maxima(
         state: wp.array3d(dtype=real), zx: wp.array2d(dtype=real), zy: wp.array2d(dtype=real), p: Params,
         time: wp.array(dtype=wp.float64), arrival_depth: real,
@@ -1783,6 +1784,7 @@ def _build(opt: TwoPhaseOptions, row_loop: bool):
             out[k, 7] = f_s
             out[k, 8] = f_d
 
+    cell_kernel.resolve()  # the per-cell kernels' closure variables, now all defined
     return _Kernels(real=real, Params=Params, fields=fields, face_names=faces, primitive_components=NPRIM,
                     row_loop=row_loop, primitives=primitives, face_x=face_x, face_y=face_y, drain=drain, update=update,
                     initial_speed=initial_speed,

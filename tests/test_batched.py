@@ -107,16 +107,24 @@ def alone():
     return {active: _alone(active) for active in (False, True)}
 
 
-@pytest.mark.parametrize("active_region, threads", [(False, 1), (True, 1), (True, 2)])
-def test_a_batch_gives_bitwise_each_member_run_alone(alone, monkeypatch, active_region, threads):
+@pytest.mark.parametrize("active_region, threads, cuda_cells", [(False, 1, False), (True, 1, False), (True, 2, False),
+                                                              (True, 1, True)])
+def test_a_batch_gives_bitwise_each_member_run_alone(alone, monkeypatch, active_region, threads, cuda_cells):
     """Four members (friction 12-25 degrees, release 1.5-3 m, end 1-3 s: 10 to 60 steps) stepped
     together: each member's final state, static flags, time, step count, negative-depth count,
     maximum depth, maximum speed and arrival time are bitwise those of its own run; also with
-    the active region (the union of the members' wet boxes) and with two CPU row bands."""
+    the active region (the union of the members' wet boxes), with two CPU row bands, and with the
+    kernels CUDA builds (a thread per cell, `kernels.limiters.make_cell_kernel`) against the
+    members' CPU runs (a thread per row)."""
     import warpflow.batched
+    import warpflow.kernels.single_phase as single_phase
 
     monkeypatch.setattr(warpflow.batched, "MIN_BAND_CELLS", 64)  # bands even on this small grid
+    if cuda_cells:
+        build = single_phase.build_single_phase
+        monkeypatch.setattr(single_phase, "build_single_phase", lambda options, row_loop=False: build(options, False))
     batch = _together(active_region, threads)
+    assert batch.kernels.row_loop is not cuda_cells
     if threads > 1:
         assert len(batch._bands(0, batch.ny, 0, batch.nx)) == threads
     singles = alone[active_region]

@@ -169,6 +169,25 @@ def test_bands_read_only_their_own_writes_within_a_segment(monkeypatch, order):
         np.testing.assert_array_equal(a[k], b[k], err_msg=k)
 
 
+def test_cuda_cell_kernels_equal_cpu_row_loops(monkeypatch):
+    """CUDA's build of the per-cell kernels (a thread per cell: the row loop unrolled by hand,
+    `kernels.limiters.make_cell_kernel`) run here on the CPU gives bitwise the granular pile and
+    the full two-phase mixture (every field) of the CPU build (a thread per row)."""
+    import warpflow.kernels.single_phase as single_phase
+    import warpflow.kernels.two_phase as two_phase
+
+    row_loop = (_granular_run(False, 1), _mixture_run(False, 1))
+    for module, name in ((single_phase, "build_single_phase"), (two_phase, "build_two_phase")):
+        build = getattr(module, name)
+        monkeypatch.setattr(module, name, lambda options, row_loop=False, build=build: build(options, False))
+    per_cell = (_granular_run(False, 1), _mixture_run(False, 1))
+    assert all(s.kernels.row_loop for s in row_loop) and not any(s.kernels.row_loop for s in per_cell)
+    _assert_same_flow(per_cell[0], row_loop[0])
+    a, b = per_cell[1].checkpoint(), row_loop[1].checkpoint()
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+
+
 class _Recorder:
     """A stand-in for a recorded launch: notes (segment, band) in a shared log."""
 
