@@ -1,6 +1,7 @@
 """Slope limiters for the piecewise-linear reconstruction (MODEL.md §5.2), and what both
-kernels (single_phase, two_phase) share: the limited metric gradient, the obstructed-face test
-and the per-cell kernels' columns (a row per CPU thread, a cell per CUDA thread).
+kernels (single_phase, two_phase) share: the limited metric gradient, the obstructed-face test,
+the counted clip of negative masses, the Riemann-invariant speed cap, and the per-cell kernels'
+columns (a row per CPU thread, a cell per CUDA thread).
 
 Every limiter has one signature, ``limited_difference(backward, forward) -> real``: it takes the
 backward and forward differences of a cell value and returns the limited difference across the
@@ -202,3 +203,45 @@ def _without_row_loop(func, scopes):
     linecache.cache[filename] = (len(source), None, source.splitlines(True), filename)  # for inspect.getsource
     exec(compile(source, filename, "exec"), namespace)
     return namespace[func.__name__]
+
+
+def make_negative_clip(real, module=None):
+    """Return the ``@wp.func`` clip_negative(q, limit, slot, negative_mass, negative_count) for
+    floating type ``real``: a mass ``q`` below zero (the draining factor leaves only round-off
+    there) becomes 0; its amount is summed into ``negative_mass[slot]`` and, beyond ``limit``
+    (1 % of the dry tolerance: a real positivity failure), counted in ``negative_count[slot]``,
+    never silent."""
+
+    @wp.func(module=module)
+    def clip_negative(q: real, limit: real, slot: int, negative_mass: wp.array(dtype=wp.float64),
+                      negative_count: wp.array(dtype=wp.int32)) -> real:
+        if q < real(0.0):
+            wp.atomic_add(negative_mass, slot, wp.float64(-q))
+            if -q > limit:
+                wp.atomic_add(negative_count, slot, 1)
+            return real(0.0)
+        return q
+
+    return clip_negative
+
+
+def make_capped_momentum(real, module=None):
+    """Return the ``@wp.func`` capped_momentum(q, mx, my, zx, zy, bound) for floating type
+    ``real``: the momentum (mx, my) of mass q scaled down to the 3-D speed ``bound`` if it is
+    faster (the Riemann-invariant max principle of both updates)."""
+
+    @wp.func(module=module)
+    def capped_momentum(q: real, mx: real, my: real, zx: real, zy: real, bound: real):
+        mz = zx * mx + zy * my
+        m2 = mx * mx + my * my + mz * mz
+        limit = bound * q
+        if m2 > real(0.999) * limit * limit:
+            # near or beyond the bound; elsewhere the speed is clearly below it and the square
+            # root and division of the exact test are skipped (the same result; 12 % of the
+            # single-phase update: they ended its longest chain of dependent operations)
+            speed = wp.sqrt(m2) / q
+            if speed > bound:
+                return mx * (bound / speed), my * (bound / speed)
+        return mx, my
+
+    return capped_momentum

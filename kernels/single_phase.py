@@ -52,7 +52,8 @@ from dataclasses import dataclass
 
 import warp as wp
 
-from .limiters import make_cell_kernel, make_columns_end, make_limiter, make_metric_gradient, make_obstructed
+from .limiters import (make_capped_momentum, make_cell_kernel, make_columns_end, make_limiter, make_metric_gradient,
+                       make_negative_clip, make_obstructed)
 
 GHOST = 2
 FACE_COMPONENTS = 9
@@ -121,6 +122,8 @@ def _build(opt: SinglePhaseOptions, row_loop: bool):
     limited = make_limiter(real, opt.limiter, opt.theta, module=module)
     metric_gradient = make_metric_gradient(real, module=module)  # conservative pressure's grad c (EXT-2)
     obstructed = make_obstructed(real, module=module)  # blocked faces of the update (BUG-10)
+    clip_negative = make_negative_clip(real, module=module)  # the update's negative masses, counted
+    capped_momentum = make_capped_momentum(real, module=module)  # the Riemann-invariant bound
     columns_end = make_columns_end(row_loop, module=module)  # per-cell threads' columns (row_loop)
     cell_kernel = make_cell_kernel(row_loop, module=module)  # their kernels: a row or a cell per thread
     vec4 = wp.types.vector(length=4, dtype=real)
@@ -984,13 +987,7 @@ def _build(opt: SinglePhaseOptions, row_loop: bool):
                     mx_new = real(0.0)
                     my_new = real(0.0)
 
-            if q_new < real(0.0):
-                # the draining factor leaves only round-off here: its mass is summed, and a clip beyond
-                # 1% of the dry tolerance (a real positivity failure) is counted, never silent
-                wp.atomic_add(negative_mass, slot, wp.float64(-q_new))
-                if -q_new > real(0.01) * p.dry_depth * jac0:
-                    wp.atomic_add(negative_count, slot, 1)
-                q_new = real(0.0)
+            q_new = clip_negative(q_new, real(0.01) * p.dry_depth * jac0, slot, negative_mass, negative_count)
             if q_new >= p.dry_depth * jac0:
                 # max principle for the Riemann invariant |v| + 2 sqrt(K g c h): no cell exceeds the
                 # largest value of its stencil plus what gravity can add in dt, so a film drained by its
@@ -1010,17 +1007,7 @@ def _build(opt: SinglePhaseOptions, row_loop: bool):
                 # (curvature) force are inside the invariant or do no work
                 bound = bound + dt * p.gravity * wp.sqrt(zx0 * zx0 + zy0 * zy0) * c0
                 bound = wp.max(real(0.0), bound - real(2.0) * wp.sqrt(p.k_speed * p.gravity * c0 * q_new / jac0))
-                vzn = zx0 * mx_new + zy0 * my_new
-                m2 = mx_new * mx_new + my_new * my_new + vzn * vzn
-                limit = bound * q_new
-                if m2 > real(0.999) * limit * limit:
-                    # near or beyond the bound; elsewhere the speed is clearly below it and the square
-                    # root and division of the exact test are skipped (the same result; 12 % of this
-                    # kernel's time: they ended its longest chain of dependent operations)
-                    speed_new = wp.sqrt(m2) / q_new
-                    if speed_new > bound:
-                        mx_new = mx_new * (bound / speed_new)
-                        my_new = my_new * (bound / speed_new)
+                mx_new, my_new = capped_momentum(q_new, mx_new, my_new, zx0, zy0, bound)
             if wet:
                 # a lake margin (BUG-7): only the flat-surface exemption of the reconstruction gives
                 # a cell a face depth beyond twice its own depth (otherwise the two face depths of a

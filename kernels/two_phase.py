@@ -55,7 +55,8 @@ from dataclasses import dataclass
 
 import warp as wp
 
-from .limiters import make_cell_kernel, make_columns_end, make_limiter, make_metric_gradient, make_obstructed
+from .limiters import (make_capped_momentum, make_cell_kernel, make_columns_end, make_limiter, make_metric_gradient,
+                       make_negative_clip, make_obstructed)
 
 GHOST = 2
 NCELL = 15  # components of a cell's primitives (vecC, the C_* indices of _build)
@@ -158,6 +159,8 @@ def _build(opt: TwoPhaseOptions, row_loop: bool):
     limited = make_limiter(real, opt.limiter, opt.theta, module=module)
     metric_gradient = make_metric_gradient(real, module=module)  # conservative pressure's grad c (EXT-2)
     obstructed = make_obstructed(real, module=module)  # blocked faces of the update (BUG-10)
+    clip_negative = make_negative_clip(real, module=module)  # the update's negative masses, counted
+    capped_momentum = make_capped_momentum(real, module=module)  # the Riemann-invariant bound
     columns_end = make_columns_end(row_loop, module=module)  # per-cell threads' columns (row_loop)
     cell_kernel = make_cell_kernel(row_loop, module=module)  # their kernels: a row or a cell per thread
 
@@ -1158,21 +1161,6 @@ def _build(opt: TwoPhaseOptions, row_loop: bool):
         return m
 
     @wp.func(module=module)
-    def capped_momentum(q: real, mx: real, my: real, zx: real, zy: real, bound: real):
-        """The momentum (mx, my) of mass q scaled down to the speed ``bound`` if it is faster."""
-        mz = zx * mx + zy * my
-        m2 = mx * mx + my * my + mz * mz
-        limit = bound * q
-        if m2 > real(0.999) * limit * limit:
-            # near or beyond the bound; elsewhere the speed is clearly below it and the square
-            # root and division of the exact test are skipped (the same result, 12 % of the
-            # single-phase update: they ended its longest chain of dependent operations)
-            speed = wp.sqrt(m2) / q
-            if speed > bound:
-                return mx * (bound / speed), my * (bound / speed)
-        return mx, my
-
-    @wp.func(module=module)
     def empty_cell(state: wp.array3d(dtype=real), row: int, col: int) -> bool:
         """No mass of either phase (masses are never negative)."""
         return state[F_QS, row, col] + state[F_QF, row, col] == real(0.0)
@@ -1432,17 +1420,8 @@ def _build(opt: TwoPhaseOptions, row_loop: bool):
                 held = 1
 
             # ---- positivity, dry cells
-            if qs_new < real(0.0):
-                # the draining factor leaves only round-off here: summed, and counted beyond 1% of h_dry
-                wp.atomic_add(negative_mass, slot, wp.float64(-qs_new))
-                if -qs_new > real(0.01) * p.dry_depth * jac0:
-                    wp.atomic_add(negative_count, slot, 1)
-                qs_new = real(0.0)
-            if qf_new < real(0.0):
-                wp.atomic_add(negative_mass, slot, wp.float64(-qf_new))
-                if -qf_new > real(0.01) * p.dry_depth * jac0:
-                    wp.atomic_add(negative_count, slot, 1)
-                qf_new = real(0.0)
+            qs_new = clip_negative(qs_new, real(0.01) * p.dry_depth * jac0, slot, negative_mass, negative_count)
+            qf_new = clip_negative(qf_new, real(0.01) * p.dry_depth * jac0, slot, negative_mass, negative_count)
             dry_mass = p.dry_depth * jac0
             thin_mass = p.desing_depth * jac0
             if wet:
