@@ -631,132 +631,95 @@ def _build(opt: SinglePhaseOptions, row_loop: bool):
             vy[j, i] = w
             rs[j, i] = riemann_speed(hk, u, w, zx[j, i], zy[j, i], cc[j, i], p)
 
-    @cell_kernel
-    def face_x(
-        q: wp.array2d(dtype=real), vx: wp.array2d(dtype=real), vy: wp.array2d(dtype=real),
-        static_flags: wp.array2d(dtype=wp.int32),
-        cc: wp.array2d(dtype=real), jc: wp.array2d(dtype=real), ann_x: wp.array2d(dtype=real),
-        d_west: wp.array2d(dtype=real), d_east: wp.array2d(dtype=real),
-        params: ParamsArg, faces: wp.array3d(dtype=real), row0: int, col0: int, ncols: int,
-    ):
-        """Faces between columns i-1 and i (i = 0..nx) of interior row j; x is the normal."""
-        if wp.static(batched):
-            member, j, i_tid = wp.tid()
-            member_row = j + row0  # within the member (in_member_region, per column below)
-            if params.dt[member] == wp.float64(0.0):
-                return
-            p = params.members[member]
-            j += member * params.rows
-        else:
-            j, i_tid = wp.tid()
-            p = params
-        j += row0
-        for i in range(i_tid + col0, columns_end(i_tid + col0, col0, ncols)):
-            if wp.static(batched):
-                if not in_member_region(params, member, member_row, i, 0, 1):
-                    continue
-            row = j + G
-            if dry_face(q[row, i + G - 1], jc[row, i + G - 1], q[row, i + G], jc[row, i + G], p):
-                write_dry_face(faces, j, i)
-                continue
-            h = vec4()
-            c = vec4()
-            jac = vec4()
-            ann = vec4()
-            dm = vec4()
-            dp = vec4()
-            vn = vec4()
-            vt = vec4()
-            for k in range(4):
-                col = i + G - 2 + k
-                jk = jc[row, col]
-                c[k] = cc[row, col]
-                jac[k] = jk
-                ann[k] = ann_x[row, col]
-                h[k] = q[row, col] / jk
-                vn[k] = vx[row, col]
-                vt[k] = vy[row, col]
-                dm[k] = d_west[row, col]
-                dp[k] = d_east[row, col]
-            f0, f1, f2, moment, hl, bl, hr, br, moment_r = face_from_stencil(
-                h, c, jac, ann, dm, dp, vn, vt,
-                static_flags[row, i + G - 1], static_flags[row, i + G], p.inv_dx, p)
-            f0, f1, f2 = outflow_only(f0, f1, f2, i, q.shape[1] - 2 * G, p.open_sides[0], p.open_sides[1])
-            faces[0, j, i] = f0
-            faces[1, j, i] = f1
-            faces[2, j, i] = f2
-            faces[3, j, i] = moment
-            faces[4, j, i] = hl
-            faces[5, j, i] = bl
-            faces[6, j, i] = hr
-            faces[7, j, i] = br
-            faces[8, j, i] = moment_r
+    def make_face_kernel(normal_x: bool):
+        """face_x (normal_x: faces between columns i-1 and i, i = 0..nx, of interior row j) or
+        face_y (between rows j-1 and j, j = 0..ny, of interior column i): the same code, the
+        stencil stepping along the normal and the velocity components swapped."""
+        DR = 0 if normal_x else 1  # a step along the normal, (rows, columns)
+        DC = 1 if normal_x else 0
 
-    @cell_kernel
-    def face_y(
-        q: wp.array2d(dtype=real), vx: wp.array2d(dtype=real), vy: wp.array2d(dtype=real),
-        static_flags: wp.array2d(dtype=wp.int32),
-        cc: wp.array2d(dtype=real), jc: wp.array2d(dtype=real), ann_y: wp.array2d(dtype=real),
-        d_south: wp.array2d(dtype=real), d_north: wp.array2d(dtype=real),
-        params: ParamsArg, faces: wp.array3d(dtype=real), row0: int, col0: int, ncols: int,
-    ):
-        """Faces between rows j-1 and j (j = 0..ny) of interior column i; y is the normal
-        (the x code with the components swapped)."""
-        if wp.static(batched):
-            member, j, i_tid = wp.tid()
-            member_row = j + row0  # within the member (in_member_region, per column below)
-            if params.dt[member] == wp.float64(0.0):
-                return
-            p = params.members[member]
-            base = member * params.rows  # the member's first padded row
-            rows = params.rows
-            j += base
-        else:
-            j, i_tid = wp.tid()
-            p = params
-            base = int(0)
-            rows = q.shape[0]
-        j += row0
-        for i in range(i_tid + col0, columns_end(i_tid + col0, col0, ncols)):
+        def face(
+            q: wp.array2d(dtype=real), vx: wp.array2d(dtype=real), vy: wp.array2d(dtype=real),
+            static_flags: wp.array2d(dtype=wp.int32),
+            cc: wp.array2d(dtype=real), jc: wp.array2d(dtype=real), ann_n: wp.array2d(dtype=real),
+            d_minus: wp.array2d(dtype=real), d_plus: wp.array2d(dtype=real),
+            params: ParamsArg, faces: wp.array3d(dtype=real), row0: int, col0: int, ncols: int,
+        ):
+            """Faces of interior line j (``ann_n``: A_nn along the normal; ``d_minus``/``d_plus``:
+            the bed offsets of the west/east or south/north faces)."""
             if wp.static(batched):
-                if not in_member_region(params, member, member_row, i, 1, 0):
+                member, j, i_tid = wp.tid()
+                member_row = j + row0  # within the member (in_member_region, per column below)
+                if params.dt[member] == wp.float64(0.0):
+                    return
+                p = params.members[member]
+                base = member * params.rows  # the member's first padded row
+                rows = params.rows
+                j += base
+            else:
+                j, i_tid = wp.tid()
+                p = params
+                base = int(0)
+                rows = q.shape[0]
+            j += row0
+            for i in range(i_tid + col0, columns_end(i_tid + col0, col0, ncols)):
+                if wp.static(batched):
+                    if not in_member_region(params, member, member_row, i, DR, DC):
+                        continue
+                # the cell on the face's minus side (padded indices); the plus side is a step on
+                r1 = j + G - DR
+                c1 = i + G - DC
+                if dry_face(q[r1, c1], jc[r1, c1], q[r1 + DR, c1 + DC], jc[r1 + DR, c1 + DC], p):
+                    write_dry_face(faces, j, i)
                     continue
-            col = i + G
-            if dry_face(q[j + G - 1, col], jc[j + G - 1, col], q[j + G, col], jc[j + G, col], p):
-                write_dry_face(faces, j, i)
-                continue
-            h = vec4()
-            c = vec4()
-            jac = vec4()
-            ann = vec4()
-            dm = vec4()
-            dp = vec4()
-            vn = vec4()
-            vt = vec4()
-            for k in range(4):
-                row = j + G - 2 + k
-                jk = jc[row, col]
-                c[k] = cc[row, col]
-                jac[k] = jk
-                ann[k] = ann_y[row, col]
-                h[k] = q[row, col] / jk
-                vn[k] = vy[row, col]
-                vt[k] = vx[row, col]
-                dm[k] = d_south[row, col]
-                dp[k] = d_north[row, col]
-            f0, f1, f2, moment, hl, bl, hr, br, moment_r = face_from_stencil(
-                h, c, jac, ann, dm, dp, vn, vt,
-                static_flags[j + G - 1, col], static_flags[j + G, col], p.inv_dy, p)
-            f0, f1, f2 = outflow_only(f0, f1, f2, j - base, rows - 2 * G, p.open_sides[2], p.open_sides[3])
-            faces[0, j, i] = f0
-            faces[1, j, i] = f1
-            faces[2, j, i] = f2
-            faces[3, j, i] = moment
-            faces[4, j, i] = hl
-            faces[5, j, i] = bl
-            faces[6, j, i] = hr
-            faces[7, j, i] = br
-            faces[8, j, i] = moment_r
+                h = vec4()
+                c = vec4()
+                jac = vec4()
+                ann = vec4()
+                dm = vec4()
+                dp = vec4()
+                vn = vec4()
+                vt = vec4()
+                for k in range(4):
+                    row = r1 + (k - 1) * DR
+                    col = c1 + (k - 1) * DC
+                    jk = jc[row, col]
+                    c[k] = cc[row, col]
+                    jac[k] = jk
+                    ann[k] = ann_n[row, col]
+                    h[k] = q[row, col] / jk
+                    if wp.static(normal_x):
+                        vn[k] = vx[row, col]
+                        vt[k] = vy[row, col]
+                    else:
+                        vn[k] = vy[row, col]
+                        vt[k] = vx[row, col]
+                    dm[k] = d_minus[row, col]
+                    dp[k] = d_plus[row, col]
+                inv_dn = p.inv_dx
+                if wp.static(not normal_x):
+                    inv_dn = p.inv_dy
+                f0, f1, f2, moment, hl, bl, hr, br, moment_r = face_from_stencil(
+                    h, c, jac, ann, dm, dp, vn, vt,
+                    static_flags[r1, c1], static_flags[r1 + DR, c1 + DC], inv_dn, p)
+                if wp.static(normal_x):
+                    f0, f1, f2 = outflow_only(f0, f1, f2, i, q.shape[1] - 2 * G, p.open_sides[0], p.open_sides[1])
+                else:
+                    f0, f1, f2 = outflow_only(f0, f1, f2, j - base, rows - 2 * G, p.open_sides[2], p.open_sides[3])
+                faces[0, j, i] = f0
+                faces[1, j, i] = f1
+                faces[2, j, i] = f2
+                faces[3, j, i] = moment
+                faces[4, j, i] = hl
+                faces[5, j, i] = bl
+                faces[6, j, i] = hr
+                faces[7, j, i] = br
+                faces[8, j, i] = moment_r
+
+        return cell_kernel(face, name="face_x" if normal_x else "face_y")
+
+    face_x = make_face_kernel(True)
+    face_y = make_face_kernel(False)
 
     @cell_kernel
     def drain(
