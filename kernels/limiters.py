@@ -169,8 +169,9 @@ def make_cell_kernel(row_loop: bool, module=None):
 def _without_row_loop(func, scopes):
     """``func`` with its row loop (see make_cell_kernel) replaced by its body for one cell, built
     with the names of ``scopes`` (the defining functions' locals) besides its globals."""
-    src = textwrap.dedent(inspect.getsource(func))
-    lines = [line for line in src.splitlines() if not line.lstrip().startswith("@")]
+    lines = textwrap.dedent(inspect.getsource(func)).splitlines()
+    while lines and lines[0].startswith("@"):  # its decorator (cell_kernel): applied by the caller
+        lines.pop(0)
     loops = [k for k, line in enumerate(lines) if _LOOP.match(line)]
     if len(loops) != 1:
         raise ValueError(f"{func.__name__}: expected one 'for ... in range(..., columns_end(...)):' loop, "
