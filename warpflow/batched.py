@@ -36,7 +36,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .solver import GHOST, MAX_BANDS, MIN_BAND_CELLS, REDUCTION_SLOTS, RK_STAGES, Boundaries, SinglePhaseParameters, \
-    SinglePhaseSolver, bed_geometry, init_cell_arrays, init_launch_settings, kernel_params, launch, run_step, used_slots
+    SinglePhaseSolver, bed_geometry, cell_dim, init_cell_arrays, init_launch_settings, kernel_params, launch, run_step, \
+    used_slots
 
 #: Largest number of cells (members x grid) stepped in one batch; larger groups are split.
 MAX_BATCH_CELLS = 1 << 24
@@ -249,7 +250,7 @@ class BatchedSinglePhaseSolver:
         self.arrival_depth = self.real(arrival_depth)
         self._set_regions(np.tile(np.array(self.full_region()), (self.members, 1)))
         s = self.state
-        wp.launch(self.kernels.accumulate_maxima, dim=(self.members, self.ny, 1 if self.kernels.row_loop else self.nx),
+        wp.launch(self.kernels.accumulate_maxima, dim=(self.members, *cell_dim(self.kernels, self.ny, self.nx)),
                   inputs=[s["q"], s["mx"], s["my"], self.geometry["zx"], self.geometry["zy"], self.batch, self.time_arr,
                           self.arrival_depth, self.max_depth, self.max_speed, self.arrival_time, 0, 0, self.nx],
                   device=self.device)

@@ -242,6 +242,12 @@ def launch(solver, kernel, dim, inputs) -> None:
         command.launch()
 
 
+def cell_dim(kernels, rows: int, cols: int) -> tuple[int, int]:
+    """Launch dimensions of a per-cell kernel over rows x cols: a thread per cell, or a thread
+    per row where the kernels loop over the columns (``kernels.row_loop``, the CPU builds)."""
+    return (rows, 1) if kernels.row_loop else (rows, cols)
+
+
 def run_phase(solver, launches, follows: bool = False) -> None:
     """Independent launches (one per band of rows) of one phase of a step. On the CPU with band
     threads, while `run_step` assembles the step, the phase joins its program (``follows``: it
@@ -519,7 +525,7 @@ class SinglePhaseSolver:
 
     def _accumulate(self):
         s = self.state
-        self.wp.launch(self.kernels.accumulate_maxima, dim=(self.ny, 1 if self.kernels.row_loop else self.nx), inputs=[
+        self.wp.launch(self.kernels.accumulate_maxima, dim=cell_dim(self.kernels, self.ny, self.nx), inputs=[
             s["q"], s["mx"], s["my"], self.geometry["zx"], self.geometry["zy"], self.params,
             self.time_arr, self.arrival_depth, self.max_depth, self.max_speed, self.arrival_time, 0, 0, self.nx],
             device=self.device)
@@ -604,8 +610,9 @@ class SinglePhaseSolver:
         r0, r1, c0, c1 = region
         self._phase([self._clock_launch()])
         dim = self._launch_dim
-        # per-cell kernels: a thread per cell, or per row where they loop over the columns (CPU)
-        cells = (lambda rows, cols: dim(rows, 1)) if k.row_loop else dim
+        def cells(rows, cols):  # a per-cell kernel's launch (cell_dim)
+            return dim(*cell_dim(k, rows, cols))
+
         arg = self._kernel_arg
         stages = RK_STAGES[self.integrator]
         plan = [(0, 0, 1), (1, 0, 0)] if self.integrator == "rk2" else [(0, 0, 1), (1, 0, 2), (2, 0, 0)]

@@ -15,8 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .solver import GHOST, REDUCTION_SLOTS, RK_STAGES, SLOT_STRIDE, Boundaries, SinglePhaseSolver, bed_geometry, ghost_phases, \
-    halo_rows, init_launch_settings, restored_slots, used_slots
+from .solver import GHOST, REDUCTION_SLOTS, RK_STAGES, SLOT_STRIDE, Boundaries, SinglePhaseSolver, bed_geometry, \
+    cell_dim, ghost_phases, halo_rows, init_launch_settings, restored_slots, used_slots
 
 
 @dataclass(frozen=True)
@@ -422,7 +422,7 @@ class TwoPhaseSolver:
         self._accumulate()
 
     def _accumulate(self):
-        self.wp.launch(self.kernels.accumulate_maxima, dim=(self.ny, 1 if self.kernels.row_loop else self.nx), inputs=[
+        self.wp.launch(self.kernels.accumulate_maxima, dim=cell_dim(self.kernels, self.ny, self.nx), inputs=[
             self.state, self.geometry["zx"], self.geometry["zy"], self.params,
             self.time_arr, self.arrival_depth, self.max_depth, self.max_speed, self.arrival_time, 0, 0, self.nx],
             device=self.device)
@@ -518,23 +518,21 @@ class TwoPhaseSolver:
         # (padded indices; GHOST = 2: always inside the padded array)
         halos = halo_rows(bands, r0, r1)
         pc0, pc1 = c0 + GHOST - 2, c1 + GHOST + 2
-        # per-cell kernels: a thread per cell, or per row where they loop over the columns (CPU)
-        cells = (lambda rows, cols: (rows, 1)) if k.row_loop else (lambda rows, cols: (rows, cols))
         for n, ((a, b), (src, base, dst)) in enumerate(zip(stages, plan)):
             last = n == len(stages) - 1
             si, sb, so = self._buffers[src], self._buffers[base], self._buffers[dst]
-            self._phase([(k.primitives, cells(e1 - e0 + 4, pc1 - pc0), [
+            self._phase([(k.primitives, cell_dim(k, e1 - e0 + 4, pc1 - pc0), [
                 si, g["zx"], g["zy"], self.params, self.prim, e0 + GHOST - 2, pc0, pc1 - pc0]) for e0, e1 in halos])
-            self._phase([(k.face_x, cells(e1 - e0, c1 - c0 + 1), [
+            self._phase([(k.face_x, cell_dim(k, e1 - e0, c1 - c0 + 1), [
                 si, self.prim, self._static[src], g["zx"], g["zy"], g["d_west"], g["d_east"], self.params, self.faces_x,
                 e0, c0, c1 - c0 + 1]) for e0, e1 in halos], follows=True)
-            self._phase([(k.face_y, cells(e1 - e0 + 1, c1 - c0), [
+            self._phase([(k.face_y, cell_dim(k, e1 - e0 + 1, c1 - c0), [
                 si, self.prim, self._static[src], g["zx"], g["zy"], g["d_south"], g["d_north"], self.params, self.faces_y,
                 e0, c0, c1 - c0]) for e0, e1 in halos], follows=True)
-            self._phase([(k.drain, cells(e1 - e0, c1 - c0), [
+            self._phase([(k.drain, cell_dim(k, e1 - e0, c1 - c0), [
                 si, self.faces_x, self.faces_y, self.dt_arr, self.params, self.theta, e0, c0, c1 - c0])
                 for e0, e1 in halos], follows=True)
-            self._phase([(k.update, cells(b1 - b0, c1 - c0), [
+            self._phase([(k.update, cell_dim(k, b1 - b0, c1 - c0), [
                 si, self.prim, self._static[src], sb, self.faces_x, self.faces_y, self.theta,
                 g["zx"], g["zy"], g["zxx"], g["zxy"], g["zyy"], g["d_west"], g["d_east"], g["d_south"], g["d_north"],
                 self.dt_arr, self.real(a), self.real(b), self.params,
@@ -543,7 +541,7 @@ class TwoPhaseSolver:
                 for slot, (b0, b1) in zip(range(0, REDUCTION_SLOTS, SLOT_STRIDE), bands)], follows=True)
             self._fill_ghosts(dst, bands)
         if self.max_depth is not None:
-            self._phase([(k.accumulate_maxima, cells(b1 - b0, c1 - c0), [
+            self._phase([(k.accumulate_maxima, cell_dim(k, b1 - b0, c1 - c0), [
                 self.state, g["zx"], g["zy"], self.params, self.time_arr, self.arrival_depth,
                 self.max_depth, self.max_speed, self.arrival_time, b0, c0, c1 - c0]) for b0, b1 in bands], follows=True)
 
