@@ -121,11 +121,10 @@ class BandRunner:
             return
         if len(program[0]) == 1:
             # a first segment of band 0 alone (the clock) runs before the threads are woken:
-            # the meeting that hands them the program is the one after it
+            # the meeting that hands them the program is the one after it (some later segment
+            # has several bands, see above)
             self._run_band(program[0], 0)
             program = program[1:]
-            if not program:
-                return
         wait = self._barrier.wait
         held: list[int] = []
         previous = {}
