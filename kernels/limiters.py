@@ -10,8 +10,11 @@ interchangeable at kernel-build time; the choice never becomes a per-cell branch
 """
 
 
+import hashlib
 import inspect
+import json
 import linecache
+import os
 import re
 import sys
 import textwrap
@@ -19,6 +22,28 @@ import textwrap
 import warp as wp
 
 LIMITERS = ("first_order", "minmod", "generalized_minmod", "mc")
+
+# Warp module options for the CUDA compile of the solver kernels, as JSON, for sweeps by the
+# benchmark scripts (results may differ in the last bits with "fast_math"), e.g.
+# WARPFLOW_CUDA_OPTIONS='{"cuda_max_registers": 64}' or '{"fast_math": true}'
+CUDA_OPTIONS_ENV = "WARPFLOW_CUDA_OPTIONS"
+_CUDA_OPTION_NAMES = ("fast_math", "cuda_max_registers", "launch_bounds", "optimization_level")
+
+
+def new_module(prefix: str, key) -> str:
+    """A Warp module (one compile, cached on disk) for the kernels of one specialisation ``key``:
+    forward only (no adjoint code: a cold compile takes half the time or less), with the CUDA
+    options of WARPFLOW_CUDA_OPTIONS if set."""
+    extra = json.loads(os.environ.get(CUDA_OPTIONS_ENV) or "{}")
+    unknown = sorted(set(extra) - set(_CUDA_OPTION_NAMES))
+    if unknown:
+        raise ValueError(f"{CUDA_OPTIONS_ENV}: unknown option(s) {', '.join(unknown)}; "
+                         f"allowed: {', '.join(_CUDA_OPTION_NAMES)}")
+    name = prefix + hashlib.sha1(repr((key, sorted(extra.items()))).encode()).hexdigest()[:12]
+    options = wp.get_module(name).options
+    options["enable_backward"] = False
+    options.update(extra)
+    return name
 
 
 def make_limiter(real, kind: str, theta: float = 1.5, module=None):

@@ -46,14 +46,13 @@ Discretisation in one sentence per term (derivations in docs/NUMERICS.md):
 """
 
 
-import hashlib
 import math
 from dataclasses import dataclass
 
 import warp as wp
 
 from .limiters import (make_capped_momentum, make_cell_kernel, make_columns_end, make_limiter, make_metric_gradient,
-                       make_negative_clip, make_obstructed)
+                       make_negative_clip, make_obstructed, new_module)
 
 GHOST = 2
 FACE_COMPONENTS = 9
@@ -115,10 +114,7 @@ def _build(opt: SinglePhaseOptions, row_loop: bool):
     # under the static-face rule at every such face, fluid across a metric jump (EXT-2)
     uphill_rule = static_rule or not granular
     G = GHOST
-    # one Warp module (one compile, cached on disk) per specialisation
-    module = "warpflow_single_phase_" + hashlib.sha1(repr((opt, row_loop)).encode()).hexdigest()[:12]
-    # forward only: no adjoint code (a cold compile takes half the time or less)
-    wp.get_module(module).options["enable_backward"] = False
+    module = new_module("warpflow_single_phase_", (opt, row_loop))  # one compile per specialisation
     limited = make_limiter(real, opt.limiter, opt.theta, module=module)
     metric_gradient = make_metric_gradient(real, module=module)  # conservative pressure's grad c (EXT-2)
     obstructed = make_obstructed(real, module=module)  # blocked faces of the update (BUG-10)

@@ -49,14 +49,13 @@ The discretisation mirrors kernels/single_phase.py (read its docstring first):
 * Velocities, e and Z are desingularised with a fixed depth (§9 finding 1).
 """
 
-import hashlib
 import math
 from dataclasses import dataclass
 
 import warp as wp
 
 from .limiters import (make_capped_momentum, make_cell_kernel, make_columns_end, make_limiter, make_metric_gradient,
-                       make_negative_clip, make_obstructed)
+                       make_negative_clip, make_obstructed, new_module)
 
 GHOST = 2
 NCELL = 15  # components of a cell's primitives (vecC, the C_* indices of _build)
@@ -153,9 +152,7 @@ def _build(opt: TwoPhaseOptions, row_loop: bool):
     admissible = opt.admissible_stress and opt.hypoplasticity
     blocked_rule = opt.blocked_face_rule
     G = GHOST
-    module = "warpflow_two_phase_" + hashlib.sha1(repr((opt, row_loop)).encode()).hexdigest()[:12]
-    # forward only: no adjoint code (a cold compile takes half the time or less)
-    wp.get_module(module).options["enable_backward"] = False
+    module = new_module("warpflow_two_phase_", (opt, row_loop))  # one compile per specialisation
     limited = make_limiter(real, opt.limiter, opt.theta, module=module)
     metric_gradient = make_metric_gradient(real, module=module)  # conservative pressure's grad c (EXT-2)
     obstructed = make_obstructed(real, module=module)  # blocked faces of the update (BUG-10)

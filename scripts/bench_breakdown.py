@@ -26,8 +26,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_kernels import make_full_solver, make_solver  # noqa: E402
 
 
-def breakdown(solver, steps: int) -> dict[str, float]:
-    """Median seconds per step spent in each kernel (by kernel name), over ``steps`` steps."""
+def breakdown(solver, steps: int, kernels: dict | None = None) -> dict[str, float]:
+    """Median seconds per step spent in each kernel (by kernel name), over ``steps`` steps;
+    ``kernels`` (a dict) receives the kernel object of each name."""
+    kernels = {} if kernels is None else kernels
     wp = solver.wp
     device = solver.device
     solver.use_graphs = False
@@ -41,9 +43,12 @@ def breakdown(solver, steps: int) -> dict[str, float]:
         t0 = time.perf_counter()
         original(kernel, dim, inputs)
         wp.synchronize_device(device)
-        current[kernel.key.split("__")[-1]] += time.perf_counter() - t0
+        name = kernel.key.split("__")[-1]
+        current[name] += time.perf_counter() - t0
+        kernels.setdefault(name, kernel)
 
     solver._launch = timed
+    kernels.clear()
     try:
         for _ in range(steps):
             current.clear()
@@ -53,6 +58,18 @@ def breakdown(solver, steps: int) -> dict[str, float]:
     finally:
         solver._launch = original
     return {name: statistics.median(v) for name, v in per_step.items()}
+
+
+def cuda_resources(kernel, solver) -> dict:
+    """Registers and local (spilled) memory per thread of a compiled CUDA kernel at the solver's
+    block size, and the blocks of that size one multiprocessor holds by registers alone (65536
+    registers per SM on Hopper; allocated per warp in units of 256)."""
+    props = solver.wp.get_cuda_kernel_properties(kernel, solver.device, block_dim=solver.block_dim)
+    regs = props["register_count"]
+    per_warp = -(-regs * 32 // 256) * 256
+    warps = solver.block_dim // 32
+    return {"registers": regs, "local_bytes": props["local_memory_size"],
+            "blocks_per_sm_by_registers": 65536 // (per_warp * warps) if regs else 0}
 
 
 def main(argv=None) -> list[dict]:
@@ -75,15 +92,21 @@ def main(argv=None) -> list[dict]:
                 solver = make_full_solver(n, args.precision, args.device)
             else:
                 solver = make_solver(n, model, args.precision, args.device, threads=1)
-            times = breakdown(solver, steps)
+            used: dict = {}
+            times = breakdown(solver, steps, used)
             total = sum(times.values())
             print(f"{model} {args.precision} {n}^2 on {args.device}: {total * 1e3:.3f} ms per step (kernels timed one by one)")
             for name, seconds in sorted(times.items(), key=lambda kv: -kv[1]):
                 row = {"model": model, "precision": args.precision, "n": n, "device": args.device, "kernel": name,
                        "ms_per_step": seconds * 1e3, "share": seconds / total,
                        "cell_updates_per_s": n * n / seconds}
+                extra = ""
+                if cuda:
+                    row.update(cuda_resources(used[name], solver))
+                    extra = (f"  {row['registers']:3d} registers, {row['local_bytes']} B local, "
+                             f"{row['blocks_per_sm_by_registers']} blocks of {solver.block_dim} per SM")
                 rows.append(row)
-                print(f"    {name:>18} {seconds * 1e3:9.3f} ms  {100 * seconds / total:5.1f} %")
+                print(f"    {name:>18} {seconds * 1e3:9.3f} ms  {100 * seconds / total:5.1f} %{extra}")
     if args.csv:
         with open(args.csv, "w", newline="") as f:
             w = csv.DictWriter(f, fieldnames=list(rows[0]))
