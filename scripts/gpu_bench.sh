@@ -6,6 +6,7 @@
 # SIZES, SCENES, SNAPSHOT_SCENES, BREAKDOWN_SIZES narrow the parts; F64=0 skips the float64 kernels.
 # PARTS picks what runs (default kernels scenes ensemble, about 8 minutes): PARTS=ensemble bash scripts/gpu_bench.sh
 #   sweep:     the Hsiaolin-size run at other CUDA block sizes (BLOCK_DIMS, default "128 512")
+#   options:   the Hsiaolin-size run and 4096^2 kernels under other Warp module options (OPTION_SETS)
 #   snapshots: Colima with a snapshot every 10 s, written in the foreground and in the background
 #   baseline:  the kernel and scene benchmarks of an older tree in .carry/base/base.tar.xz (made with
 #              `git archive COMMIT kernels warpflow dem scripts pyproject.toml | xz > .carry/base/base.tar.xz`),
@@ -37,6 +38,17 @@ if part sweep; then
     for bd in ${BLOCK_DIMS:-128 512}; do
         WARPFLOW_CUDA_BLOCK_DIM=$bd python3 scripts/bench_scenes.py --device cuda --data .carry/data --scenes hsiaolin \
             --json "$OUT/sweep_$bd.json" 2>&1 | grep -v '^Warp\|^Module' | sed "s/^/block $bd: /" | tee -a "$OUT/sweep.txt"
+    done
+fi
+# Warp module options of the solver kernels (WARPFLOW_CUDA_OPTIONS, JSON; sets separated by '|')
+# on the Hsiaolin-size run and the 4096^2 full-model kernels: OPTION_SETS='{"fast_math": true}|{"cuda_max_registers": 64}'
+if part options; then
+    IFS='|' read -r -a sets <<< "${OPTION_SETS:-{\"fast_math\": true\}}"
+    for o in "${sets[@]}"; do
+        WARPFLOW_CUDA_OPTIONS=$o python3 scripts/bench_scenes.py --device cuda --data .carry/data --scenes hsiaolin \
+            2>&1 | grep -v '^Warp\|^Module' | sed "s/^/$o: /" | tee -a "$OUT/options.txt"
+        WARPFLOW_CUDA_OPTIONS=$o python3 scripts/bench_kernels.py --device cuda --models full --precision float32 \
+            --sizes ${OPTION_SIZES:-4096} 2>&1 | grep -v '^Warp\|^Module' | sed "s/^/$o: /" | tee -a "$OUT/options.txt"
     done
 fi
 part snapshots && python3 scripts/bench_scenes.py --device cuda --data .carry/data --scenes ${SNAPSHOT_SCENES:-colima hsiaolin} \
