@@ -101,6 +101,68 @@ def test_two_phase_bands_change_nothing(monkeypatch, active_region, threads):
             np.testing.assert_array_equal(a[k], b[k], err_msg=k)
 
 
+def _count_fills(solver):
+    """Count the solver's ghost-fill launches (one thread: every launch goes through _launch)."""
+    launches = {"fills": 0}
+    original = solver._launch
+
+    def counted(kernel, dim, inputs):
+        launches["fills"] += kernel.key.split("__")[-1].startswith("fill_ghosts")
+        original(kernel, dim, inputs)
+
+    solver._launch = counted
+    return launches
+
+
+@pytest.mark.parametrize("model", ["granular", "full"])
+def test_interior_regions_skip_ghost_fills_and_outflow_matches(model):
+    """A pile released clear of the edges on a 20 degree slope, running out through the open
+    east edge: while its active region stays two cells clear of every edge the stages skip the
+    ghost fills (`warpflow.solver.reaches_ghosts`); once it reaches the edge they run again, and
+    the mass leaves. Every field equals the full-domain run's bitwise, which fills the ghosts at
+    every stage (checked before, while and after mass crosses the edge)."""
+    from warpflow.kernels.two_phase import TwoPhaseOptions
+    from warpflow.two_phase_solver import TwoPhaseParameters, TwoPhaseSolver
+
+    terrain = dem.rugged(96, 64, 2.0, amplitude=0.3, base_slope_deg=20.0, seed=2)  # regions: 16-cell steps
+    g = terrain.grid
+    pile = dem.paraboloid_cap(g, g.x0 + 120.0, g.y0 + 64.0, 8.0, 8.0, 2.0)  # east is downhill
+    bounds = Boundaries(False, False, False, False)
+
+    def make(active):
+        if model == "granular":
+            s = SinglePhaseSolver(terrain.z, g.dx, g.dy, options("granular", precision="float64"),
+                                  SinglePhaseParameters(basal_friction_deg=10.0, cfl=0.2, dry_depth=1e-4,
+                                                        desingularisation_depth=1e-3), bounds, active_region=active)
+            s.set_state(pile)
+        else:
+            s = TwoPhaseSolver(terrain.z, g.dx, g.dy, TwoPhaseOptions(precision="float64", pore_pressure=True,
+                                                                      hypoplasticity=True),
+                               TwoPhaseParameters(basal_friction_deg=10.0, cfl=0.2, dry_depth=1e-4,
+                                                  desingularisation_depth=1e-3, euler=0.00125, euler_basal=0.125,
+                                                  hypoplastic_number=1.5), bounds, active_region=active)
+            s.set_state(pile, 0.0, 0.0, solid_fraction=0.6, pore_pressure=0.001, stress=0.1)
+        return s
+
+    active, full = make(True), make(False)
+    active.region_refresh = full.region_refresh = 1  # the region of every step is its own
+    counted = _count_fills(active)
+    skipped, volume0 = 0, active.volume()
+    for _ in range(400):
+        before = counted["fills"]
+        active.step(1e30)
+        full.step(1e30)
+        skipped += counted["fills"] == before
+        if active.volume() < 0.9 * volume0:
+            break
+    assert skipped > 5, "the region never stayed clear of the edges"
+    assert counted["fills"] > 0, "the region never reached an edge"
+    assert active.volume() < 0.9 * volume0, "no mass left through the east edge"
+    a, b = active.checkpoint(), full.checkpoint()
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+
+
 class _InOrder:
     """A stand-in `BandRunner` that runs the bands of each segment one after another in
     ``order``, on the calling thread, after filling the scratch arrays (primitives, faces,

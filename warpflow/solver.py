@@ -289,6 +289,16 @@ def ghost_phases(solver, bands, x_launch, y_launch) -> None:
     solver._phase([y_launch(0, GHOST)] + [None] * (n - 2) + [y_launch(GHOST, GHOST)], follows=True)
 
 
+def reaches_ghosts(solver, region) -> bool:
+    """Whether the stages of a step on ``region`` (r0, r1, c0, c1) need their ghost fills: the
+    region updates a cell that ghost cells copy (within GHOST cells of an edge), or its stencils
+    (two cells beyond it) read ghost cells. A region clear of both changes no cell a ghost copies
+    and reads no ghost, so every ghost stays as its last fill left it, which is what a fill would
+    write again: skipping the fills changes nothing (4 of the 16 launches of a step)."""
+    r0, r1, c0, c1 = region
+    return min(r0, c0) < GHOST or r1 > solver.ny - GHOST or c1 > solver.nx - GHOST
+
+
 def run_step(solver, region) -> None:
     """One step of ``solver`` (its ``_step_launches``) on the CPU: with band threads, its phases
     are assembled into a program and run by the `BandRunner` with a barrier between dependent
@@ -621,6 +631,7 @@ class SinglePhaseSolver:
         # the primitives of every cell their stencils read, two cells beyond (padded indices;
         # GHOST = 2: always inside the padded array)
         halos = halo_rows(bands, r0, r1)
+        edges = reaches_ghosts(self, region)
         pc0, pc1 = c0 + GHOST - 2, c1 + GHOST + 2
         pv = self.primitives
         for n, ((a, b), (src, base, dst)) in enumerate(zip(stages, plan)):
@@ -647,7 +658,8 @@ class SinglePhaseSolver:
                 bo["q"], bo["mx"], bo["my"], self._static[dst],
                 self.speed_max, int(last), self.negative_count, self.negative_mass, b0, c0, c1 - c0, slot])
                 for slot, (b0, b1) in zip(range(0, REDUCTION_SLOTS, SLOT_STRIDE), bands)], follows=True)
-            self._fill_ghosts(dst, bands)
+            if edges:
+                self._fill_ghosts(dst, bands)
         if self.max_depth is not None:
             s = self.state
             self._phase([(k.accumulate_maxima, cells(b1 - b0, c1 - c0), [

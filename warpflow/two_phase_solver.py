@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .solver import GHOST, REDUCTION_SLOTS, RK_STAGES, SLOT_STRIDE, Boundaries, SinglePhaseSolver, bed_geometry, \
-    cell_dim, ghost_phases, halo_rows, init_launch_settings, restored_slots, used_slots
+    cell_dim, ghost_phases, halo_rows, init_launch_settings, reaches_ghosts, restored_slots, used_slots
 
 
 @dataclass(frozen=True)
@@ -517,6 +517,7 @@ class TwoPhaseSolver:
         # meeting per stage; the primitives of every cell their stencils read, two cells beyond
         # (padded indices; GHOST = 2: always inside the padded array)
         halos = halo_rows(bands, r0, r1)
+        edges = reaches_ghosts(self, (r0, r1, c0, c1))  # else the ghosts stay as they are
         pc0, pc1 = c0 + GHOST - 2, c1 + GHOST + 2
         for n, ((a, b), (src, base, dst)) in enumerate(zip(stages, plan)):
             last = n == len(stages) - 1
@@ -539,7 +540,8 @@ class TwoPhaseSolver:
                 so, self._static[dst], self.speed_max, int(last),
                 self.negative_count, self.negative_mass, self.max_nu, b0, c0, c1 - c0, slot])
                 for slot, (b0, b1) in zip(range(0, REDUCTION_SLOTS, SLOT_STRIDE), bands)], follows=True)
-            self._fill_ghosts(dst, bands)
+            if edges:
+                self._fill_ghosts(dst, bands)
         if self.max_depth is not None:
             self._phase([(k.accumulate_maxima, cell_dim(k, b1 - b0, c1 - c0), [
                 self.state, g["zx"], g["zy"], self.params, self.time_arr, self.arrival_depth,
