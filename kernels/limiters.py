@@ -30,11 +30,17 @@ CUDA_OPTIONS_ENV = "WARPFLOW_CUDA_OPTIONS"
 _CUDA_OPTION_NAMES = ("fast_math", "cuda_max_registers", "launch_bounds", "optimization_level")
 
 
+def cuda_options() -> str:
+    """The WARPFLOW_CUDA_OPTIONS now set (part of the builders' cache keys, so a script may
+    compare settings in one process)."""
+    return os.environ.get(CUDA_OPTIONS_ENV) or ""
+
+
 def new_module(prefix: str, key) -> str:
     """A Warp module (one compile, cached on disk) for the kernels of one specialisation ``key``:
     forward only (no adjoint code: a cold compile takes half the time or less), with the CUDA
     options of WARPFLOW_CUDA_OPTIONS if set."""
-    extra = json.loads(os.environ.get(CUDA_OPTIONS_ENV) or "{}")
+    extra = json.loads(cuda_options() or "{}")
     unknown = sorted(set(extra) - set(_CUDA_OPTION_NAMES))
     if unknown:
         raise ValueError(f"{CUDA_OPTIONS_ENV}: unknown option(s) {', '.join(unknown)}; "

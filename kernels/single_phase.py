@@ -51,7 +51,7 @@ from dataclasses import dataclass
 
 import warp as wp
 
-from .limiters import (make_capped_momentum, make_cell_kernel, make_columns_end, make_limiter, make_metric_gradient,
+from .limiters import (cuda_options, make_capped_momentum, make_cell_kernel, make_columns_end, make_limiter, make_metric_gradient,
                        make_negative_clip, make_obstructed, new_module)
 
 GHOST = 2
@@ -81,7 +81,7 @@ class SinglePhaseOptions:
     batched: bool = False
 
 
-_CACHE: dict[tuple[SinglePhaseOptions, bool], object] = {}
+_CACHE: dict[tuple[SinglePhaseOptions, bool, str], object] = {}
 
 
 def build_single_phase(options: SinglePhaseOptions, row_loop: bool = False):
@@ -94,7 +94,7 @@ def build_single_phase(options: SinglePhaseOptions, row_loop: bool = False):
     that cost more than a wet cell's arithmetic (a granular step at 256^2: 27.7 ms a thread per
     cell, 16.0 ms a thread per row). The results are the same."""
     row_loop = bool(row_loop)
-    key = (options, row_loop)
+    key = (options, row_loop, cuda_options())
     if key not in _CACHE:
         _CACHE[key] = _build(options, row_loop)
     return _CACHE[key]

@@ -54,7 +54,7 @@ from dataclasses import dataclass
 
 import warp as wp
 
-from .limiters import (make_capped_momentum, make_cell_kernel, make_columns_end, make_limiter, make_metric_gradient,
+from .limiters import (cuda_options, make_capped_momentum, make_cell_kernel, make_columns_end, make_limiter, make_metric_gradient,
                        make_negative_clip, make_obstructed, new_module)
 
 GHOST = 2
@@ -122,14 +122,14 @@ def face_components(options: TwoPhaseOptions) -> tuple[str, ...]:
     return tuple(names)
 
 
-_CACHE: dict[TwoPhaseOptions, object] = {}
+_CACHE: dict[tuple[TwoPhaseOptions, bool, str], object] = {}
 
 
 def build_two_phase(options: TwoPhaseOptions, row_loop: bool = False):
     """Return (and cache per process) the kernels specialised for ``options``; ``row_loop``
     (CPU): the per-cell kernels run a thread per row looping over its ``ncols`` columns
     (single_phase.build_single_phase)."""
-    key = (options, bool(row_loop))
+    key = (options, bool(row_loop), cuda_options())
     if key not in _CACHE:
         _CACHE[key] = _build(options, bool(row_loop))
     return _CACHE[key]

@@ -64,7 +64,10 @@ def cuda_resources(kernel, solver) -> dict:
     """Registers and local (spilled) memory per thread of a compiled CUDA kernel at the solver's
     block size, and the blocks of that size one multiprocessor holds by registers alone (65536
     registers per SM on Hopper; allocated per warp in units of 256)."""
-    props = solver.wp.get_cuda_kernel_properties(kernel, solver.device, block_dim=solver.block_dim)
+    try:
+        props = solver.wp.get_cuda_kernel_properties(kernel, solver.device, block_dim=solver.block_dim)
+    except RuntimeError:  # a generic kernel (the clock): Warp reports only concrete overloads
+        return {"registers": -1, "local_bytes": -1, "blocks_per_sm_by_registers": -1}
     regs = props["register_count"]
     per_warp = -(-regs * 32 // 256) * 256
     warps = solver.block_dim // 32

@@ -7,6 +7,7 @@
 # PARTS picks what runs (default kernels scenes ensemble, about 8 minutes): PARTS=ensemble bash scripts/gpu_bench.sh
 #   sweep:     the Hsiaolin-size run at other CUDA block sizes (BLOCK_DIMS, default "128 512")
 #   options:   the Hsiaolin-size run and 4096^2 kernels under other Warp module options (OPTION_SETS)
+#   check:     scripts/gpu_check.py (CUDA against the CPU in float64 on the chute) under OPTION_SETS
 #   snapshots: Colima with a snapshot every 10 s, written in the foreground and in the background
 #   baseline:  the kernel and scene benchmarks of an older tree in .carry/base/base.tar.xz (made with
 #              `git archive COMMIT kernels warpflow dem scripts pyproject.toml | xz > .carry/base/base.tar.xz`),
@@ -41,15 +42,28 @@ if part sweep; then
     done
 fi
 # Warp module options of the solver kernels (WARPFLOW_CUDA_OPTIONS, JSON; sets separated by '|')
-# on the Hsiaolin-size run and the 4096^2 full-model kernels: OPTION_SETS='{"fast_math": true}|{"cuda_max_registers": 64}'
+# on the Hsiaolin-size run (OPTION_SCENES; OPTION_CHECK: the active-region check's seconds) and the
+# 4096^2 full-model kernels, and the Hsiaolin maps against those of the scenes part: OPTION_SETS='{"fast_math": true}|{"cuda_max_registers": 64}'
 if part options; then
     IFS='|' read -r -a sets <<< "${OPTION_SETS:-{\"fast_math\": true\}}"
     for o in "${sets[@]}"; do
-        WARPFLOW_CUDA_OPTIONS=$o python3 scripts/bench_scenes.py --device cuda --data .carry/data --scenes hsiaolin \
-            2>&1 | grep -v '^Warp\|^Module' | sed "s/^/$o: /" | tee -a "$OUT/options.txt"
+        WARPFLOW_CUDA_OPTIONS=$o python3 scripts/bench_scenes.py --device cuda --data .carry/data --scenes ${OPTION_SCENES:-hsiaolin} \
+            --maps /tmp/maps_options ${OPTION_CHECK:+--active-region-check $OPTION_CHECK} 2>&1 | grep -v '^Warp\|^Module' | sed "s/^/$o: /" | tee -a "$OUT/options.txt"
         WARPFLOW_CUDA_OPTIONS=$o python3 scripts/bench_kernels.py --device cuda --models full --precision float32 \
             --sizes ${OPTION_SIZES:-4096} 2>&1 | grep -v '^Warp\|^Module' | sed "s/^/$o: /" | tee -a "$OUT/options.txt"
+        # the final and maximum depths against those of the scenes part (Warp's default options)
+        [ -f "$OUT/maps/hsiaolin.npz" ] && python3 -c "
+import numpy as np; a = np.load('$OUT/maps/hsiaolin.npz'); b = np.load('/tmp/maps_options/hsiaolin.npz')
+for k in ('deposit_depth', 'max_depth'):
+    print('$o: hsiaolin', k, 'rel L1 against default options', float(np.abs(a[k] - b[k]).sum() / np.abs(a[k]).sum()))
+" | tee -a "$OUT/options.txt"
     done
+fi
+# CUDA against the CPU (float64) on the chute, granular and full model, under the OPTION_SETS too
+if part check; then
+    IFS='|' read -r -a sets <<< "${OPTION_SETS:-}"
+    python3 scripts/gpu_check.py --models granular full --cuda-options '' "${sets[@]}" --out "$OUT/gpu_check.json" \
+        2>&1 | grep -v '^Warp\|^Module' | tee "$OUT/gpu_check.txt"
 fi
 part snapshots && python3 scripts/bench_scenes.py --device cuda --data .carry/data --scenes ${SNAPSHOT_SCENES:-colima hsiaolin} \
     --snapshot-check 10 --snapshot-dir /tmp/snapshots --json "$OUT/snapshots.json" 2>&1 | grep -v '^Warp\|^Module' \

@@ -1,16 +1,20 @@
 """GPU correctness check: the same scene on CUDA and on the CPU (float64 reference).
 
-    python scripts/gpu_check.py [--out DIR]
+    python scripts/gpu_check.py [--models granular full] [--cuda-options '' '{"fast_math": true}'] [--out FILE]
 
-Runs the embedded chute scene (granular) to t = 14 (scaled) on the CPU in float64 and on
-cuda:0 in float64 and float32, with and without the active region, and prints the relative L1
-difference of the final depth against the CPU reference, the mass change and the wall time.
+Runs the embedded chute scene to t = 14 (scaled) on the CPU in float64 and on cuda:0 in float64
+and float32, with and without the active region, and prints the relative L1 difference of the
+final depth against the CPU reference, the mass change and the wall time. ``full`` is the chute
+with the full two-phase model, pore pressure and hypoplasticity active (the values of
+scripts/tradeoff.py). Each ``--cuda-options`` entry (WARPFLOW_CUDA_OPTIONS, JSON; '' for Warp's
+defaults) repeats the CUDA runs compiled with those options, e.g. fast math.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -19,13 +23,20 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from warpflow.kernels.limiters import CUDA_OPTIONS_ENV  # noqa: E402
 from warpflow.scene import default_scene  # noqa: E402
 from warpflow.simulation import Simulation  # noqa: E402
 
+MODELS = {
+    "granular": {},
+    "full": {"physics.model": "full", "physics.euler_basal": 0.05, "physics.euler": 0.0005,
+             "physics.hypoplastic_number": 0.5},
+}
 
-def run(device, precision, active):
+
+def run(device, precision, active, model="granular"):
     sc = default_scene().replace(**{"numerics.precision": precision, "numerics.active_region": active,
-                                    "output.snapshots": False})
+                                    "output.snapshots": False, **MODELS[model]})
     sim = Simulation(sc, device=device)
     t0 = time.perf_counter()
     st = sim.run()
@@ -34,18 +45,27 @@ def run(device, precision, active):
 
 def main(argv=None):
     ap = argparse.ArgumentParser()
+    ap.add_argument("--models", nargs="+", default=["granular"], choices=sorted(MODELS))
+    ap.add_argument("--cuda-options", nargs="+", default=[""], metavar="JSON",
+                    help=f"{CUDA_OPTIONS_ENV} values to compare ('' = Warp's defaults)")
     ap.add_argument("--out", default=None)
     args = ap.parse_args(argv)
-    ref, st, dm, wall = run("cpu", "float64", True)
-    rows = [dict(device="cpu", precision="float64", active=True, steps=st.steps, wall_s=wall, mass_change=dm,
-                 rel_l1_vs_cpu64=0.0)]
-    for precision in ("float64", "float32"):
-        for active in (False, True):
-            h, st, dm, wall = run("cuda:0", precision, active)
-            rows.append(dict(device="cuda:0", precision=precision, active=active, steps=st.steps, wall_s=wall,
-                             mass_change=dm, rel_l1_vs_cpu64=float(np.abs(h - ref).sum() / np.abs(ref).sum())))
-    for r in rows:
-        print(json.dumps(r))
+    rows = []
+    for model in args.models:
+        ref, st, dm, wall = run("cpu", "float64", True, model)
+        rows.append(dict(model=model, device="cpu", precision="float64", active=True, cuda_options="",
+                         steps=st.steps, wall_s=wall, mass_change=dm, rel_l1_vs_cpu64=0.0))
+        print(json.dumps(rows[-1]), flush=True)
+        for cuda_options in args.cuda_options:
+            os.environ[CUDA_OPTIONS_ENV] = cuda_options
+            for precision in ("float64", "float32"):
+                for active in (False, True):
+                    h, st, dm, wall = run("cuda:0", precision, active, model)
+                    rows.append(dict(model=model, device="cuda:0", precision=precision, active=active,
+                                     cuda_options=cuda_options, steps=st.steps, wall_s=wall, mass_change=dm,
+                                     rel_l1_vs_cpu64=float(np.abs(h - ref).sum() / np.abs(ref).sum())))
+                    print(json.dumps(rows[-1]), flush=True)
+        os.environ.pop(CUDA_OPTIONS_ENV, None)
     if args.out:
         Path(args.out).write_text(json.dumps(rows, indent=2))
 
