@@ -60,6 +60,57 @@ def breakdown(solver, steps: int, kernels: dict | None = None) -> dict[str, floa
     return {name: statistics.median(v) for name, v in per_step.items()}
 
 
+def graph_breakdown(solver, steps: int, replays: int = 20) -> dict[str, float]:
+    """CUDA: seconds per step of each kernel inside a captured graph, as the solver replays its
+    steps (no synchronisation between launches): for each kernel, a graph of ``steps`` steps
+    holding only that kernel's launches is timed over ``replays`` replays (median of three
+    batches), and "step" is the graph of whole steps. The state is left meaningless (the other
+    kernels are left out), so the solver is for timing only; every cell of the benchmark grid
+    is wet, so early exits of dry cells do not shorten any kernel."""
+    wp = solver.wp
+    device = solver.device
+    solver.advance(1e30, max_steps=2)  # compile and warm up
+    region = solver.full_region()
+    original = solver._launch
+    names: list[str] = []
+
+    def short(kernel):
+        return kernel.key.split("__")[-1]
+
+    def capture(keep):
+        def filtered(kernel, dim, inputs):
+            if short(kernel) not in names:
+                names.append(short(kernel))
+            if keep(short(kernel)):
+                original(kernel, dim, inputs)
+
+        solver._launch = filtered
+        try:
+            with wp.ScopedCapture(device=device) as cap:
+                for _ in range(steps):
+                    solver._step_launches(region)
+        finally:
+            solver._launch = original
+        return cap.graph
+
+    def seconds_per_step(graph):
+        wp.capture_launch(graph)
+        wp.synchronize_device(device)
+        samples = []
+        for _ in range(3):
+            t0 = time.perf_counter()
+            for _ in range(replays):
+                wp.capture_launch(graph)
+            wp.synchronize_device(device)
+            samples.append((time.perf_counter() - t0) / (replays * steps))
+        return statistics.median(samples)
+
+    times = {"step": seconds_per_step(capture(lambda name: True))}
+    for name in list(names):
+        times[name] = seconds_per_step(capture(lambda n, name=name: n == name))
+    return times
+
+
 def cuda_resources(kernel, solver) -> dict:
     """Registers and local (spilled) memory per thread of a compiled CUDA kernel at the solver's
     block size, and the blocks of that size one multiprocessor holds by registers alone (65536
@@ -83,6 +134,8 @@ def main(argv=None) -> list[dict]:
     ap.add_argument("--precision", default="float32", choices=("float32", "float64"))
     ap.add_argument("--steps", type=int, default=20)
     ap.add_argument("--quick", action="store_true", help="a 32^2 grid and 3 steps (a smoke test)")
+    ap.add_argument("--graph", action="store_true",
+                    help="CUDA: time each kernel inside captured graphs of --steps steps (graph_breakdown)")
     ap.add_argument("--csv", default=None)
     args = ap.parse_args(argv)
     cuda = args.device.startswith("cuda")
@@ -99,6 +152,14 @@ def main(argv=None) -> list[dict]:
             times = breakdown(solver, steps, used)
             total = sum(times.values())
             print(f"{model} {args.precision} {n}^2 on {args.device}: {total * 1e3:.3f} ms per step (kernels timed one by one)")
+            if cuda and args.graph:
+                graph = graph_breakdown(solver, min(steps, 8))
+                print(f"    in graphs: a step {graph['step'] * 1e6:.1f} us; each kernel alone, us per step: "
+                      + ", ".join(f"{k} {v * 1e6:.1f}" for k, v in graph.items() if k != "step"))
+                for name, seconds in graph.items():
+                    rows.append({"model": model, "precision": args.precision, "n": n, "device": args.device,
+                                 "kernel": f"graph:{name}", "ms_per_step": seconds * 1e3,
+                                 "share": seconds / graph["step"], "cell_updates_per_s": n * n / seconds})
             for name, seconds in sorted(times.items(), key=lambda kv: -kv[1]):
                 row = {"model": model, "precision": args.precision, "n": n, "device": args.device, "kernel": name,
                        "ms_per_step": seconds * 1e3, "share": seconds / total,
