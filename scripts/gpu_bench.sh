@@ -3,7 +3,7 @@
 # /work/.library/device): Warp from the CUDA-only archive, data from .carry/data (made with
 # `python scripts/bench_scenes.py --prepare .carry/data` plus the Frank Slide .asc files).
 #   carry: [".carry"]; command: bash scripts/gpu_bench.sh
-# SIZES, SCENES, SNAPSHOT_SCENES, BREAKDOWN_SIZES narrow the parts; F64=0 skips the float64 kernels.
+# SIZES, SCENES, SNAPSHOT_SCENES, BREAKDOWN_SIZES narrow the parts (BREAKDOWN_ARGS=--graph: in graphs too); F64=0 skips the float64 kernels.
 # PARTS picks what runs (default kernels scenes ensemble, about 8 minutes): PARTS=ensemble bash scripts/gpu_bench.sh
 #   sweep:     the Hsiaolin-size run at other CUDA block sizes (BLOCK_DIMS, default "128 512")
 #   options:   the Hsiaolin-size run and 4096^2 kernels under other Warp module options (OPTION_SETS)
@@ -32,7 +32,7 @@ part scenes && python3 scripts/bench_scenes.py --device cuda --data .carry/data 
 # members per hour, batched against one after another (docs/PERFORMANCE.md "Ensembles")
 part ensemble && python3 scripts/bench_ensemble.py --device cuda --data .carry/data --members 16 --hsiaolin-models granular full \
     --json "$OUT/ensemble.json" --csv "$OUT/ensemble.csv" 2>&1 | grep -v '^Warp\|^Module' | tee "$OUT/ensemble.txt"
-part breakdown && python3 scripts/bench_breakdown.py --device cuda --sizes ${BREAKDOWN_SIZES:-1024 4096} --models granular full \
+part breakdown && python3 scripts/bench_breakdown.py --device cuda --sizes ${BREAKDOWN_SIZES:-1024 4096} --models granular full ${BREAKDOWN_ARGS:-} \
     --csv "$OUT/breakdown.csv" 2>&1 | grep -v '^Warp\|^Module' | tee "$OUT/breakdown.txt"
 # CUDA block size (WARPFLOW_CUDA_BLOCK_DIM, default 256) on the Hsiaolin-size run: BLOCK_DIMS="64 128 512"
 if part sweep; then
