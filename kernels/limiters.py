@@ -36,18 +36,26 @@ def cuda_options() -> str:
     return os.environ.get(CUDA_OPTIONS_ENV) or ""
 
 
-def new_module(prefix: str, key) -> str:
+# CUDA builds of the solvers compile with fast math unless told otherwise (scene setting
+# numerics.cuda_fast_math): approximate float32 division, square root, exp, log, pow, sin and cos
+# (a few ulp) and denormals flushed to zero; docs/PERFORMANCE.md gives its speed and its
+# difference from IEEE arithmetic. The CPU builds never use it.
+CUDA_FAST_MATH = False
+
+
+def new_module(prefix: str, key, fast_math: bool = False) -> str:
     """A Warp module (one compile, cached on disk) for the kernels of one specialisation ``key``:
-    forward only (no adjoint code: a cold compile takes half the time or less), with the CUDA
-    options of WARPFLOW_CUDA_OPTIONS if set."""
+    forward only (no adjoint code: a cold compile takes half the time or less), CUDA code with
+    ``fast_math`` or not, and the options of WARPFLOW_CUDA_OPTIONS if set (they win)."""
     extra = json.loads(cuda_options() or "{}")
     unknown = sorted(set(extra) - set(_CUDA_OPTION_NAMES))
     if unknown:
         raise ValueError(f"{CUDA_OPTIONS_ENV}: unknown option(s) {', '.join(unknown)}; "
                          f"allowed: {', '.join(_CUDA_OPTION_NAMES)}")
-    name = prefix + hashlib.sha1(repr((key, sorted(extra.items()))).encode()).hexdigest()[:12]
+    name = prefix + hashlib.sha1(repr((key, bool(fast_math), sorted(extra.items()))).encode()).hexdigest()[:12]
     options = wp.get_module(name).options
     options["enable_backward"] = False
+    options["fast_math"] = bool(fast_math)
     options.update(extra)
     return name
 

@@ -81,10 +81,10 @@ class SinglePhaseOptions:
     batched: bool = False
 
 
-_CACHE: dict[tuple[SinglePhaseOptions, bool, str], object] = {}
+_CACHE: dict[tuple[SinglePhaseOptions, bool, bool, str], object] = {}
 
 
-def build_single_phase(options: SinglePhaseOptions, row_loop: bool = False):
+def build_single_phase(options: SinglePhaseOptions, row_loop: bool = False, fast_math: bool = False):
     """Return (and cache per process) the kernels specialised for ``options``.
 
     ``row_loop`` (CPU): the per-cell kernels (primitives, faces, drain, update) are launched
@@ -92,15 +92,16 @@ def build_single_phase(options: SinglePhaseOptions, row_loop: bool = False):
     otherwise (CUDA) one thread per cell. On the CPU a thread is a call of the kernel function
     that copies its array arguments and divides the thread index into row and column: per cell,
     that cost more than a wet cell's arithmetic (a granular step at 256^2: 27.7 ms a thread per
-    cell, 16.0 ms a thread per row). The results are the same."""
+    cell, 16.0 ms a thread per row). The results are the same. ``fast_math``: the CUDA code
+    compiles with fast math (limiters.CUDA_FAST_MATH)."""
     row_loop = bool(row_loop)
-    key = (options, row_loop, cuda_options())
+    key = (options, row_loop, bool(fast_math), cuda_options())
     if key not in _CACHE:
-        _CACHE[key] = _build(options, row_loop)
+        _CACHE[key] = _build(options, row_loop, bool(fast_math))
     return _CACHE[key]
 
 
-def _build(opt: SinglePhaseOptions, row_loop: bool):
+def _build(opt: SinglePhaseOptions, row_loop: bool, fast_math: bool):
     real = wp.float64 if opt.precision == "float64" else wp.float32
     granular = opt.model == "granular"
     use_curvature = opt.curvature
@@ -114,7 +115,7 @@ def _build(opt: SinglePhaseOptions, row_loop: bool):
     # under the static-face rule at every such face, fluid across a metric jump (EXT-2)
     uphill_rule = static_rule or not granular
     G = GHOST
-    module = new_module("warpflow_single_phase_", (opt, row_loop))  # one compile per specialisation
+    module = new_module("warpflow_single_phase_", (opt, row_loop), fast_math)  # one compile per specialisation
     limited = make_limiter(real, opt.limiter, opt.theta, module=module)
     metric_gradient = make_metric_gradient(real, module=module)  # conservative pressure's grad c (EXT-2)
     obstructed = make_obstructed(real, module=module)  # blocked faces of the update (BUG-10)

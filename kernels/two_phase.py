@@ -122,20 +122,20 @@ def face_components(options: TwoPhaseOptions) -> tuple[str, ...]:
     return tuple(names)
 
 
-_CACHE: dict[tuple[TwoPhaseOptions, bool, str], object] = {}
+_CACHE: dict[tuple[TwoPhaseOptions, bool, bool, str], object] = {}
 
 
-def build_two_phase(options: TwoPhaseOptions, row_loop: bool = False):
+def build_two_phase(options: TwoPhaseOptions, row_loop: bool = False, fast_math: bool = False):
     """Return (and cache per process) the kernels specialised for ``options``; ``row_loop``
-    (CPU): the per-cell kernels run a thread per row looping over its ``ncols`` columns
-    (single_phase.build_single_phase)."""
-    key = (options, bool(row_loop), cuda_options())
+    (CPU): the per-cell kernels run a thread per row looping over its ``ncols`` columns;
+    ``fast_math``: CUDA fast math (single_phase.build_single_phase)."""
+    key = (options, bool(row_loop), bool(fast_math), cuda_options())
     if key not in _CACHE:
-        _CACHE[key] = _build(options, bool(row_loop))
+        _CACHE[key] = _build(options, bool(row_loop), bool(fast_math))
     return _CACHE[key]
 
 
-def _build(opt: TwoPhaseOptions, row_loop: bool):
+def _build(opt: TwoPhaseOptions, row_loop: bool, fast_math: bool):
     real = wp.float64 if opt.precision == "float64" else wp.float32
     pore = opt.pore_pressure
     hypo = opt.hypoplasticity
@@ -152,7 +152,7 @@ def _build(opt: TwoPhaseOptions, row_loop: bool):
     admissible = opt.admissible_stress and opt.hypoplasticity
     blocked_rule = opt.blocked_face_rule
     G = GHOST
-    module = new_module("warpflow_two_phase_", (opt, row_loop))  # one compile per specialisation
+    module = new_module("warpflow_two_phase_", (opt, row_loop), fast_math)  # one compile per specialisation
     limited = make_limiter(real, opt.limiter, opt.theta, module=module)
     metric_gradient = make_metric_gradient(real, module=module)  # conservative pressure's grad c (EXT-2)
     obstructed = make_obstructed(real, module=module)  # blocked faces of the update (BUG-10)

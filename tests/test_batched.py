@@ -122,7 +122,7 @@ def test_a_batch_gives_bitwise_each_member_run_alone(alone, monkeypatch, active_
     monkeypatch.setattr(warpflow.batched, "MIN_BAND_CELLS", 64)  # bands even on this small grid
     if cuda_cells:
         build = single_phase.build_single_phase
-        monkeypatch.setattr(single_phase, "build_single_phase", lambda options, row_loop=False: build(options, False))
+        monkeypatch.setattr(single_phase, "build_single_phase", lambda options, row_loop=False, fast_math=False: build(options, False))
     batch = _together(active_region, threads)
     assert batch.kernels.row_loop is not cuda_cells
     if threads > 1:

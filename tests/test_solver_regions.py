@@ -241,7 +241,7 @@ def test_cuda_cell_kernels_equal_cpu_row_loops(monkeypatch):
     row_loop = (_granular_run(False, 1), _mixture_run(False, 1))
     for module, name in ((single_phase, "build_single_phase"), (two_phase, "build_two_phase")):
         build = getattr(module, name)
-        monkeypatch.setattr(module, name, lambda options, row_loop=False, build=build: build(options, False))
+        monkeypatch.setattr(module, name, lambda options, row_loop=False, fast_math=False, build=build: build(options, False))
     per_cell = (_granular_run(False, 1), _mixture_run(False, 1))
     assert all(s.kernels.row_loop for s in row_loop) and not any(s.kernels.row_loop for s in per_cell)
     _assert_same_flow(per_cell[0], row_loop[0])
@@ -387,3 +387,26 @@ def test_band_runner_defers_an_interrupt_to_the_end_of_the_step():
     runner.run([[[_Recorder(log, "a")], [_Recorder(log, "b")]], [[_Recorder(log, "c")], [_Recorder(log, "d")]]])
     assert sorted(log) == ["a", "b", "c", "d"]
     runner.close()
+
+
+def test_fast_math_reaches_only_cuda_builds():
+    """numerics.cuda_fast_math compiles the CUDA kernels with Warp's fast_math option; a CPU
+    solver always builds the IEEE kernels (the option would only cost a second CPU compile)."""
+    from warpflow.kernels.single_phase import build_single_phase
+    from warpflow.scene import default_scene
+    from warpflow.simulation import Simulation
+    from warpflow.solver import cuda_fast_math
+
+    class Cuda:
+        is_cuda = True
+
+    class Cpu:
+        is_cuda = False
+
+    assert cuda_fast_math(Cuda(), True) and not cuda_fast_math(Cuda(), False)
+    assert not cuda_fast_math(Cpu(), True)
+    fast = build_single_phase(options("granular"), row_loop=False, fast_math=True)
+    ieee = build_single_phase(options("granular"), row_loop=False, fast_math=False)
+    assert fast.update.module.options["fast_math"] and not ieee.update.module.options["fast_math"]
+    sim = Simulation(default_scene().replace(**{"numerics.cuda_fast_math": True}), device="cpu")
+    assert not sim.solver.kernels.update.module.options["fast_math"]

@@ -36,8 +36,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .solver import GHOST, MAX_BANDS, MIN_BAND_CELLS, REDUCTION_SLOTS, RK_STAGES, Boundaries, SinglePhaseParameters, \
-    SinglePhaseSolver, bed_geometry, cell_dim, init_cell_arrays, init_launch_settings, kernel_params, launch, run_step, \
-    used_slots
+    SinglePhaseSolver, bed_geometry, cell_dim, cuda_fast_math, init_cell_arrays, init_launch_settings, kernel_params, \
+    launch, run_step, used_slots
 
 #: Largest number of cells (members x grid) stepped in one batch; larger groups are split.
 MAX_BATCH_CELLS = 1 << 24
@@ -57,7 +57,7 @@ class BatchedSinglePhaseSolver:
 
     def __init__(self, z, dx, dy, options, parameters: Sequence[SinglePhaseParameters],
                  boundaries: Boundaries = Boundaries(), integrator: str = "rk2", device: str = "cpu",
-                 threads: int = 1, active_region: bool = False):
+                 threads: int = 1, active_region: bool = False, fast_math: bool | None = None):
         from ._warp import init_warp
         from .kernels.single_phase import FACE_COMPONENTS, build_single_phase
 
@@ -77,7 +77,8 @@ class BatchedSinglePhaseSolver:
         self.boundaries = boundaries
         self.integrator = integrator
         self.device = wp.get_device(device)
-        self.kernels = build_single_phase(self.options, row_loop=self.device.is_cpu)
+        self.kernels = build_single_phase(self.options, row_loop=self.device.is_cpu,
+                                          fast_math=cuda_fast_math(self.device, fast_math))
         self.real = self.kernels.real
         self.np_real = np.float64 if options.precision == "float64" else np.float32
         z = np.asarray(z, dtype=np.float64)
@@ -492,7 +493,8 @@ def _step_batch(scenes, depths, terrain, device: str, precision: str) -> list:
     nm = first.numerics
     g = terrain.grid
     solver = BatchedSinglePhaseSolver(terrain.z, g.dx, g.dy, options, parameters, walls, str(nm.integrator), device,
-                                      threads=cpu_threads(nm.cpu_threads), active_region=nm.active_region)
+                                      threads=cpu_threads(nm.cpu_threads), active_region=nm.active_region,
+                                      fast_math=nm.cuda_fast_math)
     velocities = [[np.where(d > 0, getattr(scene.release, f"velocity_{c}"), 0.0) for scene, d in zip(scenes, depths)]
                   for c in ("x", "y")]
     solver.set_state(depths, *velocities)

@@ -724,6 +724,10 @@ class NumericsConfig(_Section):
     cpu_threads: int = _param(
         0, "CPU worker threads launching bands of rows; 0 = one per core", range=_non_negative()
     )
+    cuda_fast_math: bool = _param(
+        False, "CUDA kernels compiled with fast math (approximate division, sqrt, exp, pow; "
+        "faster, a few ulp less exact); no effect on the CPU"
+    )
 
     @property
     def desingularisation_depth(self) -> float:

@@ -154,7 +154,8 @@ def make_solver(scene: Scene, terrain: dem.Terrain, device: str, precision: str)
     nm = scene.numerics
     g = terrain.grid
     return SinglePhaseSolver(terrain.z, g.dx, g.dy, options, parameters, walls, str(nm.integrator), device,
-                             threads=cpu_threads(nm.cpu_threads), active_region=nm.active_region)
+                             threads=cpu_threads(nm.cpu_threads), active_region=nm.active_region,
+                             fast_math=nm.cuda_fast_math)
 
 
 def single_phase_setup(scene: Scene, precision: str):
@@ -222,7 +223,8 @@ def make_two_phase_solver(scene: Scene, terrain: dem.Terrain, device: str, preci
     walls = Boundaries(*(str(getattr(nm, f"boundary_{s}")) == "wall" for s in ("west", "east", "south", "north")))
     g = terrain.grid
     return TwoPhaseSolver(terrain.z, g.dx, g.dy, options, parameters, walls, str(nm.integrator), device,
-                          threads=cpu_threads(nm.cpu_threads), active_region=nm.active_region)
+                          threads=cpu_threads(nm.cpu_threads), active_region=nm.active_region,
+                          fast_math=nm.cuda_fast_math)
 
 
 def cpu_threads(requested: int) -> int:

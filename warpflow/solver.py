@@ -289,6 +289,14 @@ def ghost_phases(solver, bands, x_launch, y_launch) -> None:
     solver._phase([y_launch(0, GHOST)] + [None] * (n - 2) + [y_launch(GHOST, GHOST)], follows=True)
 
 
+def cuda_fast_math(device, requested: bool | None) -> bool:
+    """Whether a solver on ``device`` compiles its kernels with CUDA fast math: ``requested``
+    (None: `kernels.limiters.CUDA_FAST_MATH`) on a CUDA device, never on the CPU."""
+    from .kernels.limiters import CUDA_FAST_MATH
+
+    return bool(device.is_cuda and (CUDA_FAST_MATH if requested is None else requested))
+
+
 def reaches_ghosts(solver, region) -> bool:
     """Whether the stages of a step on ``region`` (r0, r1, c0, c1) need their ghost fills: the
     region updates a cell that ghost cells copy (within GHOST cells of an edge), or its stencils
@@ -365,7 +373,7 @@ class SinglePhaseSolver:
 
     def __init__(self, z, dx, dy, options, parameters: SinglePhaseParameters,
                  boundaries: Boundaries = Boundaries(), integrator: str = "rk2", device: str = "cpu",
-                 threads: int = 1, active_region: bool = False):
+                 threads: int = 1, active_region: bool = False, fast_math: bool | None = None):
         from ._warp import init_warp
         from .kernels.single_phase import FACE_COMPONENTS
         from .kernels.single_phase import GHOST as KG
@@ -381,7 +389,8 @@ class SinglePhaseSolver:
         self.boundaries = boundaries
         self.integrator = integrator
         self.device = wp.get_device(device)
-        self.kernels = build_single_phase(options, row_loop=self.device.is_cpu)
+        self.kernels = build_single_phase(options, row_loop=self.device.is_cpu,
+                                          fast_math=cuda_fast_math(self.device, fast_math))
         self.real = self.kernels.real
         self.np_real = np.float64 if options.precision == "float64" else np.float32
         z = np.asarray(z, dtype=np.float64)

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .solver import GHOST, REDUCTION_SLOTS, RK_STAGES, SLOT_STRIDE, Boundaries, SinglePhaseSolver, bed_geometry, \
-    cell_dim, ghost_phases, halo_rows, init_launch_settings, reaches_ghosts, restored_slots, used_slots
+    cell_dim, cuda_fast_math, ghost_phases, halo_rows, init_launch_settings, reaches_ghosts, restored_slots, used_slots
 
 
 @dataclass(frozen=True)
@@ -89,7 +89,7 @@ class TwoPhaseSolver:
 
     def __init__(self, z, dx, dy, options, parameters: TwoPhaseParameters = TwoPhaseParameters(),
                  boundaries: Boundaries = Boundaries(), integrator: str = "rk2", device: str = "cpu",
-                 threads: int = 1, active_region: bool = False):
+                 threads: int = 1, active_region: bool = False, fast_math: bool | None = None):
         from ._warp import init_warp
         from .kernels.two_phase import GHOST as KG
         from .kernels.two_phase import build_two_phase, face_components, hypoplastic_a, state_fields
@@ -104,7 +104,8 @@ class TwoPhaseSolver:
         self.boundaries = boundaries
         self.integrator = integrator
         self.device = wp.get_device(device)
-        self.kernels = build_two_phase(options, row_loop=self.device.is_cpu)
+        self.kernels = build_two_phase(options, row_loop=self.device.is_cpu,
+                                       fast_math=cuda_fast_math(self.device, fast_math))
         self.real = self.kernels.real
         self.np_real = np.float64 if options.precision == "float64" else np.float32
         self.FIELDS = state_fields(options)
