@@ -762,6 +762,32 @@ def _build(opt: SinglePhaseOptions, row_loop: bool, fast_math: bool):
             return theta_plus_side
         return wp.min(theta_minus_side, theta_plus_side)
 
+    @wp.func(module=module)
+    def record_maxima(
+        q: wp.array2d(dtype=real), mx: wp.array2d(dtype=real), my: wp.array2d(dtype=real),
+        zx: wp.array2d(dtype=real), zy: wp.array2d(dtype=real), p: Params, time: wp.float64, arrival_depth: real,
+        max_depth: wp.array2d(dtype=real), max_speed: wp.array2d(dtype=real),
+        arrival_time: wp.array2d(dtype=wp.float64), j: int, i: int, jj: int, ii: int,
+    ):
+        """The hazard maxima of padded cell (j, i) (map cell (jj, ii)) after a step: max depth,
+        max 3-D speed, and the first time the depth exceeded ``arrival_depth`` (negative while
+        never reached). The last stage's update calls it for the cells it writes (one pass less
+        per step), accumulate_maxima for a whole state."""
+        if q[j, i] == real(0.0):
+            return  # depth and speed 0: no maximum changes (they start at 0), no arrival
+        gx = zx[j, i]
+        gy = zy[j, i]
+        jac = normal_c_inv(gx, gy)
+        h = q[j, i] / jac
+        vx = desingularised_velocity(h, mx[j, i] / jac, p)
+        vy = desingularised_velocity(h, my[j, i] / jac, p)
+        vz = gx * vx + gy * vy
+        speed = wp.sqrt(vx * vx + vy * vy + vz * vz)
+        max_depth[jj, ii] = wp.max(max_depth[jj, ii], h)
+        max_speed[jj, ii] = wp.max(max_speed[jj, ii], speed)
+        if h > arrival_depth and arrival_time[jj, ii] < wp.float64(0.0):
+            arrival_time[jj, ii] = time
+
     @cell_kernel
     def update(
         q_in: wp.array2d(dtype=real), mx_in: wp.array2d(dtype=real), my_in: wp.array2d(dtype=real),
@@ -778,13 +804,17 @@ def _build(opt: SinglePhaseOptions, row_loop: bool, fast_math: bool):
         static_out: wp.array2d(dtype=wp.int32),
         speed_max: wp.array(dtype=real), with_speed: int,
         negative_count: wp.array(dtype=wp.int32), negative_mass: wp.array(dtype=wp.float64),
+        time_arr: wp.array(dtype=wp.float64), arrival_depth: real, max_depth: wp.array2d(dtype=real),
+        max_speed: wp.array2d(dtype=real), arrival_time: wp.array2d(dtype=wp.float64), with_maxima: int,
         row0: int, col0: int, ncols: int, slot: int,
     ):
         """One Euler sub-step U* = U_in + dt L(U_in), friction-clipped, then
         U_out = base_weight U_base + stage_weight U* (SSP Runge-Kutta, MODEL §5.4).
 
         Reductions go to element ``slot`` of their arrays: one slot per band of rows launched
-        from its own CPU thread (Warp's CPU atomics are not atomic across threads)."""
+        from its own CPU thread (Warp's CPU atomics are not atomic across threads).
+        ``with_maxima`` (the last stage, maxima tracked): the hazard maxima of the cells written
+        (record_maxima, from the values stored)."""
         if wp.static(batched):
             member, jj, ii_tid = wp.tid()
             member_row = jj + row0  # within the member (in_member_region, per column below)
@@ -813,6 +843,9 @@ def _build(opt: SinglePhaseOptions, row_loop: bool, fast_math: bool):
                 mx_out[j, i] = mx_in[j, i]
                 my_out[j, i] = my_in[j, i]
                 static_out[j, i] = static_in[j, i]
+                if with_maxima == 1:
+                    record_maxima(q_out, mx_out, my_out, zx, zy, p, time_arr[member], arrival_depth, max_depth,
+                                  max_speed, arrival_time, j, i, jj, ii)
                 continue
             if (p.dry_depth > real(0.0) and q_in[j, i] == real(0.0) and q_base[j, i] == real(0.0) and q_in[j, i - 1] == real(0.0)
                     and q_in[j, i + 1] == real(0.0) and q_in[j - 1, i] == real(0.0) and q_in[j + 1, i] == real(0.0)):
@@ -1032,6 +1065,9 @@ def _build(opt: SinglePhaseOptions, row_loop: bool, fast_math: bool):
                 vxn = desingularised_velocity(h_new, mx_new / jac0, p)
                 vyn = desingularised_velocity(h_new, my_new / jac0, p)
                 wp.atomic_max(speed_max, slot, cell_speed_of(h_new, vxn, vyn, zx0, zy0, c0, wp.sqrt(zx0 * zx0 + zy0 * zy0) * c0, p))
+            if with_maxima == 1:
+                record_maxima(q_out, mx_out, my_out, zx, zy, p, time_arr[member], arrival_depth, max_depth,
+                              max_speed, arrival_time, j, i, jj, ii)
 
     @wp.kernel(module=module)
     def initial_speed(
@@ -1082,21 +1118,8 @@ def _build(opt: SinglePhaseOptions, row_loop: bool, fast_math: bool):
             if wp.static(batched):
                 if not in_member_region(params, member, member_row, ii, 0, 0):
                     continue
-            i = ii + G
-            if q[j, i] == real(0.0):
-                continue  # depth and speed 0: no maximum changes (they start at 0), no arrival
-            gx = zx[j, i]
-            gy = zy[j, i]
-            jac = normal_c_inv(gx, gy)
-            h = q[j, i] / jac
-            vx = desingularised_velocity(h, mx[j, i] / jac, p)
-            vy = desingularised_velocity(h, my[j, i] / jac, p)
-            vz = gx * vx + gy * vy
-            speed = wp.sqrt(vx * vx + vy * vy + vz * vz)
-            max_depth[jj, ii] = wp.max(max_depth[jj, ii], h)
-            max_speed[jj, ii] = wp.max(max_speed[jj, ii], speed)
-            if h > arrival_depth and arrival_time[jj, ii] < wp.float64(0.0):
-                arrival_time[jj, ii] = time[member]
+            record_maxima(q, mx, my, zx, zy, p, time[member], arrival_depth, max_depth, max_speed, arrival_time,
+                          j, ii + G, jj, ii)
 
     @wp.kernel(module=module)
     def wet_bounds(q: wp.array2d(dtype=real), bounds: wp.array(dtype=wp.int32)):

@@ -1162,6 +1162,30 @@ def _build(opt: TwoPhaseOptions, row_loop: bool, fast_math: bool):
         """No mass of either phase (masses are never negative)."""
         return state[F_QS, row, col] + state[F_QF, row, col] == real(0.0)
 
+    @wp.func(module=module)
+    def record_maxima(
+        state: wp.array3d(dtype=real), zx: wp.array2d(dtype=real), zy: wp.array2d(dtype=real), p: Params,
+        time: wp.float64, arrival_depth: real, max_depth: wp.array2d(dtype=real), max_speed: wp.array2d(dtype=real),
+        arrival_time: wp.array2d(dtype=wp.float64), j: int, i: int, jj: int, ii: int,
+    ):
+        """The hazard maxima of padded cell (j, i) (map cell (jj, ii)): depth, 3-D speed of the
+        mixture (mass-weighted mean of the phase velocities), and the first time the depth
+        exceeded ``arrival_depth``. The last stage's update calls it for the cells it writes (one
+        pass less per step), accumulate_maxima for a whole state."""
+        cell = load_cell(state, zx, zy, j, i, p)
+        h = cell[C_H]
+        nus = cell[C_NU]
+        ws = p.r * nus
+        wf = real(1.0) - nus
+        vx = (ws * cell[C_VSN] + wf * cell[C_VFN]) / (ws + wf)
+        vy = (ws * cell[C_VST] + wf * cell[C_VFT]) / (ws + wf)
+        vz = zx[j, i] * vx + zy[j, i] * vy
+        speed = wp.sqrt(vx * vx + vy * vy + vz * vz)
+        max_depth[jj, ii] = wp.max(max_depth[jj, ii], h)
+        max_speed[jj, ii] = wp.max(max_speed[jj, ii], speed)
+        if h > arrival_depth and arrival_time[jj, ii] < wp.float64(0.0):
+            arrival_time[jj, ii] = time
+
     @cell_kernel
     def update(
         state_in: wp.array3d(dtype=real), prim: wp.array3d(dtype=real), static_in: wp.array2d(dtype=wp.int32),
@@ -1175,12 +1199,17 @@ def _build(opt: TwoPhaseOptions, row_loop: bool, fast_math: bool):
         state_out: wp.array3d(dtype=real), static_out: wp.array2d(dtype=wp.int32),
         speed_max: wp.array(dtype=real), last_stage: int,
         negative_count: wp.array(dtype=wp.int32), negative_mass: wp.array(dtype=wp.float64),
-        max_solid_fraction: wp.array(dtype=real), row0: int, col0: int, ncols: int, slot: int,
+        max_solid_fraction: wp.array(dtype=real),
+        time_arr: wp.array(dtype=wp.float64), arrival_depth: real, max_depth: wp.array2d(dtype=real),
+        max_speed: wp.array2d(dtype=real), arrival_time: wp.array2d(dtype=wp.float64), with_maxima: int,
+        row0: int, col0: int, ncols: int, slot: int,
     ):
         """One Euler sub-step U* = U_in + dt L(U_in) with the implicit and clipped terms, then
         U_out = base_weight U_base + stage_weight U* (SSP Runge-Kutta, MODEL §5.4, §5.7).
 
-        Reductions go to element ``slot`` of their arrays (one per band of rows, as single_phase)."""
+        Reductions go to element ``slot`` of their arrays (one per band of rows, as single_phase).
+        ``with_maxima`` (the last stage, maxima tracked): the hazard maxima of the cells written
+        (record_maxima, from the values stored; an empty cell changes none)."""
         jj, ii_tid = wp.tid()
         jj += row0
         for ii in range(ii_tid + col0, columns_end(ii_tid + col0, col0, ncols)):
@@ -1192,6 +1221,9 @@ def _build(opt: TwoPhaseOptions, row_loop: bool, fast_math: bool):
                 for f in range(NFIELDS):
                     state_out[f, j, i] = state_in[f, j, i]
                 static_out[j, i] = static_in[j, i]
+                if with_maxima == 1:
+                    record_maxima(state_out, zx, zy, p, time_arr[0], arrival_depth, max_depth, max_speed, arrival_time,
+                                  j, i, jj, ii)
                 continue
             if (p.dry_depth > real(0.0) and empty_cell(state_in, j, i) and empty_cell(state_base, j, i)
                     and empty_cell(state_in, j, i - 1) and empty_cell(state_in, j, i + 1)
@@ -1569,6 +1601,9 @@ def _build(opt: TwoPhaseOptions, row_loop: bool, fast_math: bool):
                 wp.atomic_max(speed_max, slot, speed)
                 if q_new > dry_mass:
                     wp.atomic_max(max_solid_fraction, slot, qs_new / q_new)
+            if with_maxima == 1:
+                record_maxima(state_out, zx, zy, p, time_arr[0], arrival_depth, max_depth, max_speed, arrival_time,
+                              j, i, jj, ii)
 
     # ================================================================ utilities
 
@@ -1595,20 +1630,7 @@ def _build(opt: TwoPhaseOptions, row_loop: bool, fast_math: bool):
         jj += row0
         j = jj + G
         for ii in range(ii_tid + col0, columns_end(ii_tid + col0, col0, ncols)):
-            i = ii + G
-            cell = load_cell(state, zx, zy, j, i, p)
-            h = cell[C_H]
-            nus = cell[C_NU]
-            ws = p.r * nus
-            wf = real(1.0) - nus
-            vx = (ws * cell[C_VSN] + wf * cell[C_VFN]) / (ws + wf)
-            vy = (ws * cell[C_VST] + wf * cell[C_VFT]) / (ws + wf)
-            vz = zx[j, i] * vx + zy[j, i] * vy
-            speed = wp.sqrt(vx * vx + vy * vy + vz * vz)
-            max_depth[jj, ii] = wp.max(max_depth[jj, ii], h)
-            max_speed[jj, ii] = wp.max(max_speed[jj, ii], speed)
-            if h > arrival_depth and arrival_time[jj, ii] < wp.float64(0.0):
-                arrival_time[jj, ii] = time[0]
+            record_maxima(state, zx, zy, p, time[0], arrival_depth, max_depth, max_speed, arrival_time, j, ii + G, jj, ii)
 
     @wp.kernel(module=module)
     def wet_bounds(state: wp.array3d(dtype=real), bounds: wp.array(dtype=wp.int32)):

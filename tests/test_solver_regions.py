@@ -59,7 +59,7 @@ def test_regions_and_bands_change_nothing(monkeypatch, active_region, threads):
     assert (reference.depth() > 0).mean() < 0.8
 
 
-def _mixture_run(active_region: bool, threads: int):
+def _mixture_run(active_region: bool, threads: int, steps: int = 40):
     from warpflow.kernels.two_phase import TwoPhaseOptions
     from warpflow.two_phase_solver import TwoPhaseParameters, TwoPhaseSolver
 
@@ -74,7 +74,7 @@ def _mixture_run(active_region: bool, threads: int):
     pile = dem.paraboloid_cap(g, g.x0 + 30.0, g.y0 + 40.0, 10.0, 10.0, 3.0)
     s.set_state(pile, 0.0, 0.0, solid_fraction=0.6, pore_pressure=0.001, stress=0.1)
     s.track_maxima(1e-3)
-    for _ in range(40):
+    for _ in range(steps):
         s.step(1e30)
     return s
 
@@ -410,3 +410,36 @@ def test_fast_math_reaches_only_cuda_builds():
     assert fast.update.module.options["fast_math"] and not ieee.update.module.options["fast_math"]
     sim = Simulation(default_scene().replace(**{"numerics.cuda_fast_math": True}), device="cpu")
     assert not sim.solver.kernels.update.module.options["fast_math"]
+
+
+@pytest.mark.parametrize("model", ["granular", "full"])
+def test_maxima_recorded_by_the_update_equal_a_separate_pass(monkeypatch, model):
+    """The last stage's update records the hazard maxima of the cells it writes
+    (`record_maxima`): bitwise the max depth, max speed and arrival time of the separate
+    accumulate_maxima pass over the whole grid after every step, which it replaced."""
+    import warpflow.two_phase_solver
+
+    original = warpflow.solver.maxima_args
+
+    def args(solver, last):
+        if getattr(solver, "separate_pass", False):  # the update leaves the maxima alone
+            return [solver.time_arr, solver.arrival_depth, solver.max_depth, solver.max_speed, solver.arrival_time, 0]
+        return original(solver, last)
+
+    monkeypatch.setattr(warpflow.solver, "maxima_args", args)
+    monkeypatch.setattr(warpflow.two_phase_solver, "maxima_args", args)
+    if model == "granular":
+        fused, separate = _granular_pile(True), _granular_pile(True)
+        for s in (fused, separate):
+            s.track_maxima(0.05)
+    else:
+        fused, separate = (_mixture_run(True, 1, steps=0) for _ in range(2))
+    separate.separate_pass = True
+    for _ in range(40):
+        fused.step(1e30)
+        separate.step(1e30)
+        separate._accumulate()
+    a, b = fused.maxima(), separate.maxima()
+    assert (a["max_depth"] > 0).sum() > 50 and np.isfinite(a["arrival_time"]).sum() > 20
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)

@@ -297,6 +297,23 @@ def cuda_fast_math(device, requested: bool | None) -> bool:
     return bool(device.is_cuda and (CUDA_FAST_MATH if requested is None else requested))
 
 
+def maxima_args(solver, last: bool) -> list:
+    """The hazard-maxima arguments of an update launch: the last stage of a step records the
+    maxima of the cells it writes where they are tracked (`track_maxima`); otherwise stand-ins
+    that the kernel does not touch."""
+    if solver.max_depth is None:
+        stub = getattr(solver, "_maxima_stub", None)
+        if stub is None:
+            wp = solver.wp
+            stub = solver._maxima_stub = [
+                solver.time_arr, solver.real(0.0), wp.zeros((1, 1), dtype=solver.real, device=solver.device),
+                wp.zeros((1, 1), dtype=solver.real, device=solver.device),
+                wp.zeros((1, 1), dtype=wp.float64, device=solver.device), 0]
+        return stub
+    return [solver.time_arr, solver.arrival_depth, solver.max_depth, solver.max_speed, solver.arrival_time,
+            int(bool(last))]
+
+
 def reaches_ghosts(solver, region) -> bool:
     """Whether the stages of a step on ``region`` (r0, r1, c0, c1) need their ghost fills: the
     region updates a cell that ghost cells copy (within GHOST cells of an edge), or its stencils
@@ -665,15 +682,11 @@ class SinglePhaseSolver:
                 g["c"], g["jac"], pv["vx"], pv["vy"], pv["r"],
                 self.dt_arr, self.real(a), self.real(b), arg,
                 bo["q"], bo["mx"], bo["my"], self._static[dst],
-                self.speed_max, int(last), self.negative_count, self.negative_mass, b0, c0, c1 - c0, slot])
+                self.speed_max, int(last), self.negative_count, self.negative_mass, *maxima_args(self, last),
+                b0, c0, c1 - c0, slot])
                 for slot, (b0, b1) in zip(range(0, REDUCTION_SLOTS, SLOT_STRIDE), bands)], follows=True)
             if edges:
                 self._fill_ghosts(dst, bands)
-        if self.max_depth is not None:
-            s = self.state
-            self._phase([(k.accumulate_maxima, cells(b1 - b0, c1 - c0), [
-                s["q"], s["mx"], s["my"], g["zx"], g["zy"], arg, self.time_arr, self.arrival_depth,
-                self.max_depth, self.max_speed, self.arrival_time, b0, c0, c1 - c0]) for b0, b1 in bands], follows=True)
 
     def _clock_launch(self):
         """The launch that picks dt and advances time (one clock)."""

@@ -16,7 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .solver import GHOST, REDUCTION_SLOTS, RK_STAGES, SLOT_STRIDE, Boundaries, SinglePhaseSolver, bed_geometry, \
-    cell_dim, cuda_fast_math, ghost_phases, halo_rows, init_launch_settings, reaches_ghosts, restored_slots, used_slots
+    cell_dim, cuda_fast_math, ghost_phases, halo_rows, init_launch_settings, maxima_args, reaches_ghosts, \
+    restored_slots, used_slots
 
 
 @dataclass(frozen=True)
@@ -539,14 +540,10 @@ class TwoPhaseSolver:
                 g["zx"], g["zy"], g["zxx"], g["zxy"], g["zyy"], g["d_west"], g["d_east"], g["d_south"], g["d_north"],
                 self.dt_arr, self.real(a), self.real(b), self.params,
                 so, self._static[dst], self.speed_max, int(last),
-                self.negative_count, self.negative_mass, self.max_nu, b0, c0, c1 - c0, slot])
+                self.negative_count, self.negative_mass, self.max_nu, *maxima_args(self, last), b0, c0, c1 - c0, slot])
                 for slot, (b0, b1) in zip(range(0, REDUCTION_SLOTS, SLOT_STRIDE), bands)], follows=True)
             if edges:
                 self._fill_ghosts(dst, bands)
-        if self.max_depth is not None:
-            self._phase([(k.accumulate_maxima, cell_dim(k, b1 - b0, c1 - c0), [
-                self.state, g["zx"], g["zy"], self.params, self.time_arr, self.arrival_depth,
-                self.max_depth, self.max_speed, self.arrival_time, b0, c0, c1 - c0]) for b0, b1 in bands], follows=True)
 
     def step(self, t_target: float):
         """One full Runge-Kutta step; dt [s] is CFL-limited and shortened to land on t_target [s]."""
