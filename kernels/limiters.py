@@ -38,9 +38,10 @@ def cuda_options() -> str:
 
 # CUDA builds of the solvers compile with fast math unless told otherwise (scene setting
 # numerics.cuda_fast_math): approximate float32 division, square root, exp, log, pow, sin and cos
-# (a few ulp) and denormals flushed to zero; docs/PERFORMANCE.md gives its speed and its
-# difference from IEEE arithmetic. The CPU builds never use it.
-CUDA_FAST_MATH = False
+# (a few ulp) and denormals flushed to zero. On an H200 the full model ran 1.45x faster
+# (Hsiaolin-size run 1.37 against 1.98 s, 1 step of 7546 fewer, mass change equal to 4 digits;
+# docs/PERFORMANCE.md, seventh session). The CPU builds never use it.
+CUDA_FAST_MATH = True
 
 
 def new_module(prefix: str, key, fast_math: bool = False) -> str:

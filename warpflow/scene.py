@@ -725,8 +725,8 @@ class NumericsConfig(_Section):
         0, "CPU worker threads launching bands of rows; 0 = one per core", range=_non_negative()
     )
     cuda_fast_math: bool = _param(
-        False, "CUDA kernels compiled with fast math (approximate division, sqrt, exp, pow; "
-        "faster, a few ulp less exact); no effect on the CPU"
+        True, "CUDA kernels compiled with fast math (approximate division, sqrt, exp, pow: "
+        "1.45x faster full model, a few ulp less exact); no effect on the CPU"
     )
 
     @property
