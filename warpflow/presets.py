@@ -60,13 +60,15 @@ PRESETS: dict[str, Preset] = {p.name: p for p in (
     ),
     Preset(
         "reference",
-        ("numerics.limiter=mc", "numerics.integrator=rk2", "numerics.cfl=0.1", "numerics.precision=float64"),
+        ("numerics.limiter=mc", "numerics.integrator=rk2", "numerics.cfl=0.1", "numerics.precision=float64",
+         "numerics.cuda_fast_math=false"),
         "the most accurate settings measured on the 1-D problems, for verification: L1 0.642 / 0.736 / 1.32 x "
         "the paper's for 1.21 / 1.13 / 1.30 x its CPU time (fourth session); the lowest error of all settings "
         "(or tied) on every grid of the Mangeney and smooth problems (float64 removes the float32 round-off "
         "floor). On the chute (full physics) it is now worse than the paper's numerics (1.32 x, cause not "
         "isolated): use balanced there (0.84 x). "
-        "RK3 is not used: it never lowered the error (and in float32 its stage weights drift the mass)",
+        "RK3 is not used: it never lowered the error (and in float32 its stage weights drift the mass). "
+        "IEEE arithmetic on CUDA too (no fast math)",
     ),
 )}
 
