@@ -38,10 +38,10 @@ def breakdown(solver, steps: int, kernels: dict | None = None) -> dict[str, floa
     original = solver._launch
     current: dict[str, float] = defaultdict(float)
 
-    def timed(kernel, dim, inputs):
+    def timed(kernel, dim, inputs, stream=None):
         wp.synchronize_device(device)
         t0 = time.perf_counter()
-        original(kernel, dim, inputs)
+        original(kernel, dim, inputs, stream)
         wp.synchronize_device(device)
         name = kernel.key.split("__")[-1]
         current[name] += time.perf_counter() - t0
@@ -78,11 +78,11 @@ def graph_breakdown(solver, steps: int, replays: int = 20) -> dict[str, float]:
         return kernel.key.split("__")[-1]
 
     def capture(keep):
-        def filtered(kernel, dim, inputs):
+        def filtered(kernel, dim, inputs, stream=None):
             if short(kernel) not in names:
                 names.append(short(kernel))
             if keep(short(kernel)):
-                original(kernel, dim, inputs)
+                original(kernel, dim, inputs, stream)
 
         solver._launch = filtered
         try:

@@ -317,8 +317,8 @@ class BatchedSinglePhaseSolver:
         edges = [r0 + (r1 - r0) * k // n for k in range(n + 1)]
         return list(zip(edges[:-1], edges[1:]))
 
-    def _launch(self, kernel, dim, inputs):
-        launch(self, kernel, dim, inputs)
+    def _launch(self, kernel, dim, inputs, stream=None):
+        launch(self, kernel, dim, inputs, stream)
 
     _phase = SinglePhaseSolver._phase  # bands of rows of every member (run_phase)
 

@@ -229,11 +229,13 @@ def recorded(solver, kernel, dim, inputs):
     return command[0]
 
 
-def launch(solver, kernel, dim, inputs) -> None:
-    """``wp.launch`` on the solver's device; on the CPU a `recorded` launch, replayed, or while a
-    step is being assembled for the band threads (`run_step`) a one-band phase of it."""
+def launch(solver, kernel, dim, inputs, stream=None) -> None:
+    """``wp.launch`` on the solver's device (CUDA: on ``stream``, default the device's current
+    one); on the CPU a `recorded` launch, replayed, or while a step is being assembled for the
+    band threads (`run_step`) a one-band phase of it."""
     if not solver.device.is_cpu:
-        solver.wp.launch(kernel, dim=dim, inputs=inputs, device=solver.device, block_dim=solver.block_dim)
+        solver.wp.launch(kernel, dim=dim, inputs=inputs, device=solver.device, block_dim=solver.block_dim,
+                         stream=stream)
         return
     command = recorded(solver, kernel, dim, inputs)
     if solver._program is not None:
@@ -248,17 +250,38 @@ def cell_dim(kernels, rows: int, cols: int) -> tuple[int, int]:
     return (rows, 1) if kernels.row_loop else (rows, cols)
 
 
-def run_phase(solver, launches, follows: bool = False) -> None:
+def run_phase(solver, launches, follows: bool = False, side: bool = False, join: bool = False) -> None:
     """Independent launches (one per band of rows) of one phase of a step. On the CPU with band
     threads, while `run_step` assembles the step, the phase joins its program (``follows``: it
     reads nothing the phase before it wrote in other bands, so no barrier is needed in between);
-    otherwise the launches run in order."""
-    if solver.device.is_cpu and solver._program is not None:
+    otherwise the launches run in order.
+
+    On CUDA a ``side`` phase runs on the solver's side stream after everything launched so far,
+    alongside the phases after it, until a ``join`` phase, which waits for it first (in a captured
+    graph: parallel branches; results are the same, the phases in between touch nothing it does).
+    On the CPU both flags change nothing."""
+    stream = None
+    if solver.device.is_cuda:
+        wp = solver.wp
+        main = wp.get_stream(solver.device)
+        if join and solver._side_pending:
+            main.wait_stream(solver._side_stream)
+            solver._side_pending = False
+        if side and solver.side_stream:
+            if solver._side_stream is None:
+                solver._side_stream = wp.Stream(solver.device)
+            stream = solver._side_stream
+            stream.wait_stream(main)
+            solver._side_pending = True
+    elif solver._program is not None:
         solver._program.append(([None if x is None else recorded(solver, *x) for x in launches], follows))
         return
     for x in launches:
         if x is not None:  # a band with nothing to do in this phase
-            solver._launch(*x)  # the solver's hook (scripts/bench_breakdown.py times each launch there)
+            if stream is None:
+                solver._launch(*x)  # the solver's hook (scripts/bench_breakdown.py times each launch there)
+            else:
+                solver._launch(*x, stream=stream)
 
 
 def halo_rows(bands, r0: int, r1: int) -> list[tuple[int, int]]:
@@ -363,6 +386,11 @@ def init_launch_settings(solver, threads: int, active_region: bool) -> None:
     the active region and how often it is recomputed, and the CUDA graphs of replayed steps."""
     solver.threads = min(MAX_BANDS, max(1, int(threads))) if solver.device.is_cpu else 1
     solver._runner = None
+    # CUDA: side phases on a second stream (`run_phase`); WARPFLOW_CUDA_SIDE_STREAM=0 runs them in
+    # order on one stream, for comparisons (results do not depend on it)
+    solver.side_stream = os.environ.get("WARPFLOW_CUDA_SIDE_STREAM", "1") != "0"
+    solver._side_stream = None  # the side stream, made when first used
+    solver._side_pending = False  # side work launched and not yet joined
     solver._program = None  # the phases of the step being assembled (run_step)
     solver._program_cache = {}  # assembled programs by region (run_step); None: assemble every step
     if solver.threads > 1:
@@ -623,8 +651,8 @@ class SinglePhaseSolver:
         return (max(0, rmin - halo), min(self.ny, rmax + 1 + halo),
                 max(0, cmin - halo), min(self.nx, cmax + 1 + halo))
 
-    def _launch(self, kernel, dim, inputs):
-        launch(self, kernel, dim, inputs)
+    def _launch(self, kernel, dim, inputs, stream=None):
+        launch(self, kernel, dim, inputs, stream)
 
     def _bands(self, r0: int, r1: int, c0: int, c1: int):
         """Row bands of the region for the CPU worker threads (results do not depend on them), at
@@ -634,9 +662,9 @@ class SinglePhaseSolver:
         edges = [r0 + (r1 - r0) * k // n for k in range(n + 1)]
         return list(zip(edges[:-1], edges[1:]))
 
-    def _phase(self, launches, follows: bool = False):
+    def _phase(self, launches, follows: bool = False, side: bool = False, join: bool = False):
         """One phase of a step: independent launches, one per band of rows (`run_phase`)."""
-        run_phase(self, launches, follows)
+        run_phase(self, launches, follows, side, join)
 
     def _step_launches(self, region):
         """All launches of one Runge-Kutta step restricted to ``region`` (cells outside are dry
@@ -644,7 +672,9 @@ class SinglePhaseSolver:
         k = self.kernels
         g = self.geometry
         r0, r1, c0, c1 = region
-        self._phase([self._clock_launch()])
+        # CUDA: the clock, and each stage's face_y, run on the side stream alongside the
+        # primitives and face_x; the draining factors wait for them (run_phase)
+        self._phase([self._clock_launch()], side=True)
         dim = self._launch_dim
         def cells(rows, cols):  # a per-cell kernel's launch (cell_dim)
             return dim(*cell_dim(k, rows, cols))
@@ -666,15 +696,15 @@ class SinglePhaseSolver:
             self._phase([(k.primitives, cells(e1 - e0 + 4, pc1 - pc0), [
                 bi["q"], bi["mx"], bi["my"], g["zx"], g["zy"], g["c"], g["jac"], arg,
                 pv["vx"], pv["vy"], pv["r"], e0 + GHOST - 2, pc0, pc1 - pc0]) for e0, e1 in halos])
+            self._phase([(k.face_y, cells(e1 - e0 + 1, c1 - c0), [
+                bi["q"], pv["vx"], pv["vy"], self._static[src], g["c"], g["jac"], g["ann_y"], g["d_south"],
+                g["d_north"], arg, self.faces_y, e0, c0, c1 - c0]) for e0, e1 in halos], follows=True, side=True)
             self._phase([(k.face_x, cells(e1 - e0, c1 - c0 + 1), [
                 bi["q"], pv["vx"], pv["vy"], self._static[src], g["c"], g["jac"], g["ann_x"], g["d_west"],
                 g["d_east"], arg, self.faces_x, e0, c0, c1 - c0 + 1]) for e0, e1 in halos], follows=True)
-            self._phase([(k.face_y, cells(e1 - e0 + 1, c1 - c0), [
-                bi["q"], pv["vx"], pv["vy"], self._static[src], g["c"], g["jac"], g["ann_y"], g["d_south"],
-                g["d_north"], arg, self.faces_y, e0, c0, c1 - c0]) for e0, e1 in halos], follows=True)
             self._phase([(k.drain, cells(e1 - e0, c1 - c0), [
                 bi["q"], self.faces_x, self.faces_y, self.dt_arr, arg, self.theta, e0, c0, c1 - c0])
-                for e0, e1 in halos], follows=True)
+                for e0, e1 in halos], follows=True, join=True)
             self._phase([(k.update, cells(b1 - b0, c1 - c0), [
                 bi["q"], bi["mx"], bi["my"], self._static[src], bb["q"], bb["mx"], bb["my"],
                 self.faces_x, self.faces_y, self.theta,

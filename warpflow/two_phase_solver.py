@@ -511,7 +511,7 @@ class TwoPhaseSolver:
         # speed_max is in 1/scaled time: dt [s] = CFL sqrt(L/g) / speed
         self._phase([(choose_dt, 1, [self.speed_max, used_slots(self), self.time_arr, self.target_arr,
                                      wp.float64(prm.cfl * self.time_scale), wp.float64(prm.max_dt),
-                                     self.dt_arr, self.step_count])])
+                                     self.dt_arr, self.step_count])], side=True)  # CUDA: see SinglePhaseSolver
         stages = RK_STAGES[self.integrator]
         plan = [(0, 0, 1), (1, 0, 0)] if self.integrator == "rk2" else [(0, 0, 1), (1, 0, 2), (2, 0, 0)]
         bands = self._bands(r0, r1, c0, c1)
@@ -526,15 +526,15 @@ class TwoPhaseSolver:
             si, sb, so = self._buffers[src], self._buffers[base], self._buffers[dst]
             self._phase([(k.primitives, cell_dim(k, e1 - e0 + 4, pc1 - pc0), [
                 si, g["zx"], g["zy"], self.params, self.prim, e0 + GHOST - 2, pc0, pc1 - pc0]) for e0, e1 in halos])
+            self._phase([(k.face_y, cell_dim(k, e1 - e0 + 1, c1 - c0), [
+                si, self.prim, self._static[src], g["zx"], g["zy"], g["d_south"], g["d_north"], self.params, self.faces_y,
+                e0, c0, c1 - c0]) for e0, e1 in halos], follows=True, side=True)
             self._phase([(k.face_x, cell_dim(k, e1 - e0, c1 - c0 + 1), [
                 si, self.prim, self._static[src], g["zx"], g["zy"], g["d_west"], g["d_east"], self.params, self.faces_x,
                 e0, c0, c1 - c0 + 1]) for e0, e1 in halos], follows=True)
-            self._phase([(k.face_y, cell_dim(k, e1 - e0 + 1, c1 - c0), [
-                si, self.prim, self._static[src], g["zx"], g["zy"], g["d_south"], g["d_north"], self.params, self.faces_y,
-                e0, c0, c1 - c0]) for e0, e1 in halos], follows=True)
             self._phase([(k.drain, cell_dim(k, e1 - e0, c1 - c0), [
                 si, self.faces_x, self.faces_y, self.dt_arr, self.params, self.theta, e0, c0, c1 - c0])
-                for e0, e1 in halos], follows=True)
+                for e0, e1 in halos], follows=True, join=True)
             self._phase([(k.update, cell_dim(k, b1 - b0, c1 - c0), [
                 si, self.prim, self._static[src], sb, self.faces_x, self.faces_y, self.theta,
                 g["zx"], g["zy"], g["zxx"], g["zxy"], g["zyy"], g["d_west"], g["d_east"], g["d_south"], g["d_north"],
