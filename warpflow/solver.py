@@ -386,9 +386,9 @@ def init_launch_settings(solver, threads: int, active_region: bool) -> None:
     the active region and how often it is recomputed, and the CUDA graphs of replayed steps."""
     solver.threads = min(MAX_BANDS, max(1, int(threads))) if solver.device.is_cpu else 1
     solver._runner = None
-    # CUDA: side phases on a second stream (`run_phase`); WARPFLOW_CUDA_SIDE_STREAM=0 runs them in
-    # order on one stream, for comparisons (results do not depend on it)
-    solver.side_stream = os.environ.get("WARPFLOW_CUDA_SIDE_STREAM", "1") != "0"
+    # CUDA: side phases on a second stream (`run_phase`) with WARPFLOW_CUDA_SIDE_STREAM=1, else in
+    # order on one stream (results do not depend on it). Off by default: not yet run on a GPU
+    solver.side_stream = os.environ.get("WARPFLOW_CUDA_SIDE_STREAM", "0") == "1"
     solver._side_stream = None  # the side stream, made when first used
     solver._side_pending = False  # side work launched and not yet joined
     solver._program = None  # the phases of the step being assembled (run_step)
