@@ -443,3 +443,48 @@ def test_maxima_recorded_by_the_update_equal_a_separate_pass(monkeypatch, model)
     assert (a["max_depth"] > 0).sum() > 50 and np.isfinite(a["arrival_time"]).sum() > 20
     for k in a:
         np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+
+
+def test_side_phases_fork_from_and_join_the_main_stream():
+    """`run_phase` on CUDA (stand-in streams): a side phase waits for everything on the main
+    stream, launches on the side stream, and the next join phase waits for it before its own
+    launches; with the side stream off (the default) every phase launches on the main stream in
+    order."""
+    from types import SimpleNamespace
+
+    from warpflow.solver import run_phase
+
+    log = []
+
+    class Stream:
+        def __init__(self, name):
+            self.name = name
+
+        def wait_stream(self, other):
+            log.append(f"{self.name} waits {other.name}")
+
+    main = Stream("main")
+    wp = SimpleNamespace(get_stream=lambda device: main, Stream=lambda device: Stream("side"))
+
+    def make(side_stream):
+        solver = SimpleNamespace(device=SimpleNamespace(is_cuda=True, is_cpu=False), wp=wp, side_stream=side_stream,
+                                 _side_stream=None, _side_pending=False, _program=None)
+        solver._launch = lambda kernel, dim, inputs, stream=None: log.append(
+            f"{kernel} on {'main' if stream is None else stream.name}")
+        return solver
+
+    for side_stream, expected in (
+            (True, ["side waits main", "clock on side", "primitives on main", "side waits main", "face_y on side",
+                    "face_x on main", "main waits side", "drain on main", "update on main"]),
+            (False, ["clock on main", "primitives on main", "face_y on main", "face_x on main", "drain on main",
+                     "update on main"])):
+        log.clear()
+        solver = make(side_stream)
+        run_phase(solver, [("clock", 1, [])], side=True)
+        run_phase(solver, [("primitives", 1, [])])
+        run_phase(solver, [("face_y", 1, [])], follows=True, side=True)
+        run_phase(solver, [("face_x", 1, [])], follows=True)
+        run_phase(solver, [("drain", 1, [])], follows=True, join=True)
+        run_phase(solver, [("update", 1, [])], follows=True)
+        assert log == expected
+        assert not solver._side_pending
