@@ -43,7 +43,8 @@ if part sweep; then
 fi
 # Warp module options of the solver kernels (WARPFLOW_CUDA_OPTIONS, JSON; sets separated by '|')
 # on the Hsiaolin-size run (OPTION_SCENES; OPTION_CHECK: the active-region check's seconds) and the
-# 4096^2 full-model kernels, and the Hsiaolin maps against those of the scenes part: OPTION_SETS='{"fast_math": true}|{"cuda_max_registers": 64}'
+# 4096^2 full-model kernels, and the Hsiaolin maps against those of the scenes part (CUDA fast math,
+# the default: OPTION_SETS='{"fast_math": false}' gives the IEEE runs): OPTION_SETS='{"fast_math": true}|{"cuda_max_registers": 64}'
 if part options; then
     IFS='|' read -r -a sets <<< "${OPTION_SETS:-{\"fast_math\": true\}}"
     for o in "${sets[@]}"; do

@@ -1,13 +1,14 @@
 """GPU correctness check: the same scene on CUDA and on the CPU (float64 reference).
 
-    python scripts/gpu_check.py [--models granular full] [--cuda-options '' '{"fast_math": true}'] [--out FILE]
+    python scripts/gpu_check.py [--models granular full] [--cuda-options '' '{"fast_math": false}'] [--out FILE]
 
 Runs the embedded chute scene to t = 14 (scaled) on the CPU in float64 and on cuda:0 in float64
 and float32, with and without the active region, and prints the relative L1 difference of the
 final depth against the CPU reference, the mass change and the wall time. ``full`` is the chute
 with the full two-phase model, pore pressure and hypoplasticity active (the values of
-scripts/tradeoff.py). Each ``--cuda-options`` entry (WARPFLOW_CUDA_OPTIONS, JSON; '' for Warp's
-defaults) repeats the CUDA runs compiled with those options, e.g. fast math.
+scripts/tradeoff.py). Each ``--cuda-options`` entry (WARPFLOW_CUDA_OPTIONS, JSON; '' for the
+scene's settings: CUDA fast math on) repeats the CUDA runs compiled with those options, e.g.
+'{"fast_math": false}' for IEEE arithmetic.
 """
 
 from __future__ import annotations
@@ -47,7 +48,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--models", nargs="+", default=["granular"], choices=sorted(MODELS))
     ap.add_argument("--cuda-options", nargs="+", default=[""], metavar="JSON",
-                    help=f"{CUDA_OPTIONS_ENV} values to compare ('' = Warp's defaults)")
+                    help=f"{CUDA_OPTIONS_ENV} values to compare ('' = the scene's settings)")
     ap.add_argument("--out", default=None)
     args = ap.parse_args(argv)
     rows = []
