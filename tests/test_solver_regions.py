@@ -488,3 +488,13 @@ def test_side_phases_fork_from_and_join_the_main_stream():
         run_phase(solver, [("update", 1, [])], follows=True)
         assert log == expected
         assert not solver._side_pending
+
+
+def test_track_maxima_drops_captured_steps():
+    """CUDA graphs hold their launches' arguments, so steps captured before `track_maxima` would
+    record no maxima, or into the arrays of an earlier call: it drops them (here a stand-in in
+    the cache of a CPU solver)."""
+    s = _granular_pile()
+    s._graphs[((0, 1, 0, 1), 4)] = object()
+    s.track_maxima(0.01)
+    assert not s._graphs

@@ -248,6 +248,7 @@ class BatchedSinglePhaseSolver:
         self.max_depth = wp.zeros(shape, dtype=self.real, device=self.device)
         self.max_speed = wp.zeros(shape, dtype=self.real, device=self.device)
         self.arrival_time = wp.full(shape, -1.0, dtype=wp.float64, device=self.device)
+        self._graphs.clear()  # captured CUDA steps hold the launch arguments: the old maxima arrays or none
         self.arrival_depth = self.real(arrival_depth)
         self._set_regions(np.tile(np.array(self.full_region()), (self.members, 1)))
         s = self.state
