@@ -51,8 +51,8 @@ from dataclasses import dataclass
 
 import warp as wp
 
-from .limiters import (cuda_options, make_capped_momentum, make_cell_kernel, make_columns_end, make_limiter, make_metric_gradient,
-                       make_negative_clip, make_obstructed, new_module)
+from .limiters import (cuda_options, make_capped_momentum, make_cell_kernel, make_columns_end, make_limiter,
+                       make_metric_gradient, make_negative_clip, make_obstructed, new_module)
 
 GHOST = 2
 FACE_COMPONENTS = 9

@@ -54,8 +54,8 @@ from dataclasses import dataclass
 
 import warp as wp
 
-from .limiters import (cuda_options, make_capped_momentum, make_cell_kernel, make_columns_end, make_limiter, make_metric_gradient,
-                       make_negative_clip, make_obstructed, new_module)
+from .limiters import (cuda_options, make_capped_momentum, make_cell_kernel, make_columns_end, make_limiter,
+                       make_metric_gradient, make_negative_clip, make_obstructed, new_module)
 
 GHOST = 2
 NCELL = 15  # components of a cell's primitives (vecC, the C_* indices of _build)
