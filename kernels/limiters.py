@@ -1,7 +1,7 @@
 """Slope limiters for the piecewise-linear reconstruction (MODEL.md §5.2), and what both
 kernels (single_phase, two_phase) share: the limited metric gradient, the obstructed-face test,
-the counted clip of negative masses, the Riemann-invariant speed cap, and the per-cell kernels'
-columns (a row per CPU thread, a cell per CUDA thread).
+the counted clip of negative masses, the Riemann-invariant speed cap, the hazard-maxima store,
+and the per-cell kernels' columns (a row per CPU thread, a cell per CUDA thread).
 
 Every limiter has one signature, ``limited_difference(backward, forward) -> real``: it takes the
 backward and forward differences of a cell value and returns the limited difference across the
@@ -264,6 +264,27 @@ def make_negative_clip(real, module=None):
         return q
 
     return clip_negative
+
+
+def make_store_maxima(real, module=None):
+    """Return the ``@wp.func`` store_maxima(h, vx, vy, zx, zy, time, arrival_depth, max_depth,
+    max_speed, arrival_time, jj, ii) for floating type ``real``: map cell (jj, ii) of the hazard
+    maxima takes depth ``h`` and the 3-D speed of the horizontal velocity (vx, vy) on a bed of
+    slopes (zx, zy), and the arrival ``time`` where ``h`` first exceeds ``arrival_depth`` (both
+    kernels' record_maxima)."""
+
+    @wp.func(module=module)
+    def store_maxima(h: real, vx: real, vy: real, zx: real, zy: real, time: wp.float64, arrival_depth: real,
+                     max_depth: wp.array2d(dtype=real), max_speed: wp.array2d(dtype=real),
+                     arrival_time: wp.array2d(dtype=wp.float64), jj: int, ii: int):
+        vz = zx * vx + zy * vy
+        speed = wp.sqrt(vx * vx + vy * vy + vz * vz)
+        max_depth[jj, ii] = wp.max(max_depth[jj, ii], h)
+        max_speed[jj, ii] = wp.max(max_speed[jj, ii], speed)
+        if h > arrival_depth and arrival_time[jj, ii] < wp.float64(0.0):
+            arrival_time[jj, ii] = time
+
+    return store_maxima
 
 
 def make_capped_momentum(real, module=None):

@@ -52,7 +52,7 @@ from dataclasses import dataclass
 import warp as wp
 
 from .limiters import (cuda_options, make_capped_momentum, make_cell_kernel, make_columns_end, make_limiter,
-                       make_metric_gradient, make_negative_clip, make_obstructed, new_module)
+                       make_metric_gradient, make_negative_clip, make_obstructed, make_store_maxima, new_module)
 
 GHOST = 2
 FACE_COMPONENTS = 9
@@ -121,6 +121,7 @@ def _build(opt: SinglePhaseOptions, row_loop: bool, fast_math: bool):
     obstructed = make_obstructed(real, module=module)  # blocked faces of the update (BUG-10)
     clip_negative = make_negative_clip(real, module=module)  # the update's negative masses, counted
     capped_momentum = make_capped_momentum(real, module=module)  # the Riemann-invariant bound
+    store_maxima = make_store_maxima(real, module=module)  # the hazard maxima of a cell
     columns_end = make_columns_end(row_loop, module=module)  # per-cell threads' columns (row_loop)
     cell_kernel = make_cell_kernel(row_loop, module=module)  # their kernels: a row or a cell per thread
     vec4 = wp.types.vector(length=4, dtype=real)
@@ -781,12 +782,7 @@ def _build(opt: SinglePhaseOptions, row_loop: bool, fast_math: bool):
         h = q[j, i] / jac
         vx = desingularised_velocity(h, mx[j, i] / jac, p)
         vy = desingularised_velocity(h, my[j, i] / jac, p)
-        vz = gx * vx + gy * vy
-        speed = wp.sqrt(vx * vx + vy * vy + vz * vz)
-        max_depth[jj, ii] = wp.max(max_depth[jj, ii], h)
-        max_speed[jj, ii] = wp.max(max_speed[jj, ii], speed)
-        if h > arrival_depth and arrival_time[jj, ii] < wp.float64(0.0):
-            arrival_time[jj, ii] = time
+        store_maxima(h, vx, vy, gx, gy, time, arrival_depth, max_depth, max_speed, arrival_time, jj, ii)
 
     @cell_kernel
     def update(

@@ -55,7 +55,7 @@ from dataclasses import dataclass
 import warp as wp
 
 from .limiters import (cuda_options, make_capped_momentum, make_cell_kernel, make_columns_end, make_limiter,
-                       make_metric_gradient, make_negative_clip, make_obstructed, new_module)
+                       make_metric_gradient, make_negative_clip, make_obstructed, make_store_maxima, new_module)
 
 GHOST = 2
 NCELL = 15  # components of a cell's primitives (vecC, the C_* indices of _build)
@@ -158,6 +158,7 @@ def _build(opt: TwoPhaseOptions, row_loop: bool, fast_math: bool):
     obstructed = make_obstructed(real, module=module)  # blocked faces of the update (BUG-10)
     clip_negative = make_negative_clip(real, module=module)  # the update's negative masses, counted
     capped_momentum = make_capped_momentum(real, module=module)  # the Riemann-invariant bound
+    store_maxima = make_store_maxima(real, module=module)  # the hazard maxima of a cell
     columns_end = make_columns_end(row_loop, module=module)  # per-cell threads' columns (row_loop)
     cell_kernel = make_cell_kernel(row_loop, module=module)  # their kernels: a row or a cell per thread
 
@@ -1179,12 +1180,7 @@ def _build(opt: TwoPhaseOptions, row_loop: bool, fast_math: bool):
         wf = real(1.0) - nus
         vx = (ws * cell[C_VSN] + wf * cell[C_VFN]) / (ws + wf)
         vy = (ws * cell[C_VST] + wf * cell[C_VFT]) / (ws + wf)
-        vz = zx[j, i] * vx + zy[j, i] * vy
-        speed = wp.sqrt(vx * vx + vy * vy + vz * vz)
-        max_depth[jj, ii] = wp.max(max_depth[jj, ii], h)
-        max_speed[jj, ii] = wp.max(max_speed[jj, ii], speed)
-        if h > arrival_depth and arrival_time[jj, ii] < wp.float64(0.0):
-            arrival_time[jj, ii] = time
+        store_maxima(h, vx, vy, zx[j, i], zy[j, i], time, arrival_depth, max_depth, max_speed, arrival_time, jj, ii)
 
     @cell_kernel
     def update(

@@ -520,7 +520,7 @@ class TwoPhaseSolver:
         # meeting per stage; the primitives of every cell their stencils read, two cells beyond
         # (padded indices; GHOST = 2: always inside the padded array)
         halos = halo_rows(bands, r0, r1)
-        edges = reaches_ghosts(self, (r0, r1, c0, c1))  # else the ghosts stay as they are
+        edges = reaches_ghosts(self, region)  # else the ghosts stay as they are
         pc0, pc1 = c0 + GHOST - 2, c1 + GHOST + 2
         for n, ((a, b), (src, base, dst)) in enumerate(zip(stages, plan)):
             last = n == len(stages) - 1
