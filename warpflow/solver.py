@@ -261,21 +261,22 @@ def run_phase(solver, launches, follows: bool = False, side: bool = False, join:
     graph: parallel branches; results are the same, the phases in between touch nothing it does).
     On the CPU both flags change nothing."""
     stream = None
-    if solver.device.is_cuda:
+    if solver.device.is_cpu:
+        if solver._program is not None:
+            solver._program.append(([None if x is None else recorded(solver, *x) for x in launches], follows))
+            return
+    elif solver.side_stream and (side or join):
         wp = solver.wp
         main = wp.get_stream(solver.device)
         if join and solver._side_pending:
             main.wait_stream(solver._side_stream)
             solver._side_pending = False
-        if side and solver.side_stream:
+        if side:
             if solver._side_stream is None:
                 solver._side_stream = wp.Stream(solver.device)
             stream = solver._side_stream
             stream.wait_stream(main)
             solver._side_pending = True
-    elif solver._program is not None:
-        solver._program.append(([None if x is None else recorded(solver, *x) for x in launches], follows))
-        return
     for x in launches:
         if x is not None:  # a band with nothing to do in this phase
             if stream is None:
