@@ -370,3 +370,28 @@ def test_checkpointer_keeps_the_newest_and_skips_a_damaged_one(tmp_path):
     with pytest.raises(ck.CheckpointError, match="cannot be read"):
         ck.read_checkpoint(ck.checkpoint_path(d, 30))
     assert ck.remove_checkpoints(d) == 2 and not d.exists()
+
+
+@pytest.mark.parametrize("model", ["granular", "full"])
+def test_restore_state_in_place_continues_as_a_new_simulation(model):
+    """A run rewound in place (restore_state into the Simulation that checkpointed and then ran
+    on) continues exactly as a new Simulation given the same checkpoint. The cells just outside
+    the active region, which the stencils read, once kept what the later steps had left in the
+    other Runge-Kutta buffers (full model: up to 1e-4 at the front in the first step)."""
+    from warpflow.scene import default_scene
+    from warpflow.simulation import Simulation
+
+    scene = default_scene().replace(**{"terrain.nx": 81, "terrain.ny": 37, "terrain.dx": 0.1,
+                                       "physics.model": model, "numerics.active_region": True})
+    rewound = Simulation(scene)
+    rewound.run(max_steps=40)
+    state = rewound.checkpoint_state()
+    rewound.run(max_steps=400)
+    rewound.restore_state(state)
+    rewound.run(max_steps=100)
+    fresh = Simulation(scene)
+    fresh.restore_state(state)
+    fresh.run(max_steps=100)
+    expected, got = fresh.solver.checkpoint(), rewound.solver.checkpoint()
+    for name in expected:
+        assert np.array_equal(got[name], expected[name]), name

@@ -175,6 +175,29 @@ def init_cell_arrays(solver, shape) -> None:
     solver.primitives = {name: wp.zeros(shape, dtype=solver.real, device=solver.device) for name in ("vx", "vy", "r")}
 
 
+def reset_work_arrays(solver) -> None:
+    """Put every array a step reads besides the state (buffer 0) and its static flags back as a
+    new solver has them: the other Runge-Kutta buffers and their flags zero, the faces and the
+    per-stage primitives zero, the draining factors one. `set_state` and `restore` call it, so a
+    solver rewound in place continues exactly as a new one given the same state. Without it, the
+    cells just outside the active region (which its stencils read) kept what later steps had left
+    in the other buffers, and a full-model run rewound to step 40 after step 440 moved mass at its
+    front differently from a fresh solver (up to 1e-4 in a step)."""
+    for buf in solver._buffers[1:]:
+        for arr in (buf.values() if isinstance(buf, dict) else (buf,)):
+            arr.zero_()
+    for arr in solver._static[1:]:
+        arr.zero_()
+    solver.faces_x.zero_()
+    solver.faces_y.zero_()
+    solver.theta.fill_(1.0)
+    prim = getattr(solver, "primitives", None)
+    for arr in (prim.values() if isinstance(prim, dict) else ()):
+        arr.zero_()
+    if getattr(solver, "prim", None) is not None:
+        solver.prim.zero_()
+
+
 def used_slots(solver) -> int:
     """How many reduction slots the clock scans: band k writes slot k SLOT_STRIDE."""
     return (solver.threads - 1) * SLOT_STRIDE + 1  # threads <= MAX_BANDS (init_launch_settings)
@@ -496,6 +519,7 @@ class SinglePhaseSolver:
             raise ValueError("depth must be finite and >= 0 everywhere")
         vx = np.zeros_like(h) if velocity_x is None else np.broadcast_to(velocity_x, h.shape)
         vy = np.zeros_like(h) if velocity_y is None else np.broadcast_to(velocity_y, h.shape)
+        reset_work_arrays(self)
         q = self.jacobian * h
         values = {"q": q, "mx": q * vx, "my": q * vy}
         shape = (self.ny + 2 * GHOST, self.nx + 2 * GHOST)
@@ -561,8 +585,9 @@ class SinglePhaseSolver:
         return d
 
     def restore(self, d: dict[str, np.ndarray]):
-        """Inverse of `checkpoint`."""
+        """Inverse of `checkpoint` (into a new solver or this one: the continuation is the same)."""
         wp = self.wp
+        reset_work_arrays(self)
         for f in self.FIELDS:
             self.state[f].assign(wp.array(np.asarray(d[f"state_{f}"]), dtype=self.real, device=self.device))
         self._static[0].assign(wp.array(np.asarray(d["static"]), dtype=wp.int32, device=self.device))

@@ -17,7 +17,7 @@ import numpy as np
 
 from .solver import GHOST, REDUCTION_SLOTS, RK_STAGES, SLOT_STRIDE, Boundaries, SinglePhaseSolver, bed_geometry, \
     cell_dim, cuda_fast_math, ghost_phases, halo_rows, init_launch_settings, maxima_args, reaches_ghosts, \
-    restored_slots, used_slots
+    reset_work_arrays, restored_slots, used_slots
 
 
 @dataclass(frozen=True)
@@ -259,6 +259,7 @@ class TwoPhaseSolver:
                 z12 = -z0 * c2 * self.zx * self.zy
                 z33 = z0
             values.update(z11=qs * z11, z22=qs * z22, z12=qs * z12, z33=qs * z33)
+        reset_work_arrays(self)
         shape = (len(self.FIELDS), self.ny + 2 * GHOST, self.nx + 2 * GHOST)
         padded = np.zeros(shape, dtype=self.np_real)
         for name, v in values.items():
@@ -397,8 +398,9 @@ class TwoPhaseSolver:
         return d
 
     def restore(self, d: dict[str, np.ndarray]):
-        """Inverse of `checkpoint`."""
+        """Inverse of `checkpoint` (into a new solver or this one: the continuation is the same)."""
         wp = self.wp
+        reset_work_arrays(self)
         self.state.assign(wp.array(np.asarray(d["state"]), dtype=self.real, device=self.device))
         self._static[0].assign(wp.array(np.asarray(d["static"]), dtype=wp.int32, device=self.device))
         for name in self._SCALARS:
