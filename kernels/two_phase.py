@@ -572,20 +572,32 @@ def _build(opt: TwoPhaseOptions, row_loop: bool, fast_math: bool):
 
     @wp.func(module=module)
     def stress_tensor(z11: real, z22: real, z12: real, z33: real, g1: vec3, g2: vec3, n: vec3) -> mat33:
-        """T = Z^ab g_a (x) g_b + Z^33 n (x) n, the 3-D Cartesian tensor (MODEL §9 finding 2)."""
-        return (z11 * wp.outer(g1, g1) + z22 * wp.outer(g2, g2)
-                + z12 * (wp.outer(g1, g2) + wp.outer(g2, g1)) + z33 * wp.outer(n, n))
+        """T = Z^ab g_a (x) g_b + Z^33 n (x) n, the 3-D Cartesian tensor (MODEL §9 finding 2), written
+        out for g_1 = (1, 0, z_X), g_2 = (0, 1, z_Y) (`surface_frame`): no products with their zeros."""
+        zx = g1[2]
+        zy = g2[2]
+        t02 = z11 * zx + z12 * zy + z33 * n[0] * n[2]
+        t12 = z22 * zy + z12 * zx + z33 * n[1] * n[2]
+        t01 = z12 + z33 * n[0] * n[1]
+        t22 = z11 * zx * zx + z22 * zy * zy + real(2.0) * z12 * zx * zy + z33 * n[2] * n[2]
+        return mat33(z11 + z33 * n[0] * n[0], t01, t02,
+                     t01, z22 + z33 * n[1] * n[1], t12,
+                     t02, t12, t22)
 
     @wp.func(module=module)
     def strain_rate_and_spin(dv1: vec3, dv2: vec3, gu1: vec3, gu2: vec3, n: vec3):
         """D = P sym(L) P - tr(.) n (x) n (isochoric column) and the spin rate omega = n . axial(P skw(L) P),
-        L = sum_a d_a v (x) g^a with the 3-D tangent velocity (MODEL §9 finding 2)."""
+        L = sum_a d_a v (x) g^a with the 3-D tangent velocity (MODEL §9 finding 2).
+
+        Evaluated without the projector products: with S = sym(L), a = S n, b = n . a and |n| = 1,
+        P S P = S - n (x) a - a (x) n + b n (x) n and tr(P S P) = tr S - b; and P [w]x P = [(n . w) n]x,
+        so n . axial(P W P) = n . axial(W) (the same D and omega to round-off, a third of the work)."""
         lg = wp.outer(dv1, gu1) + wp.outer(dv2, gu2)
-        proj = wp.identity(n=3, dtype=real) - wp.outer(n, n)
-        dt_ = proj @ (real(0.5) * (lg + wp.transpose(lg))) @ proj
-        d = dt_ - wp.trace(dt_) * wp.outer(n, n)
-        w = proj @ (real(0.5) * (lg - wp.transpose(lg))) @ proj
-        omega = w[2, 1] * n[0] + w[0, 2] * n[1] + w[1, 0] * n[2]
+        sym = real(0.5) * (lg + wp.transpose(lg))
+        a = sym @ n
+        b = wp.dot(n, a)
+        d = sym - wp.outer(n, a) - wp.outer(a, n) + (real(2.0) * b - wp.trace(sym)) * wp.outer(n, n)
+        omega = real(0.5) * ((lg[2, 1] - lg[1, 2]) * n[0] + (lg[0, 2] - lg[2, 0]) * n[1] + (lg[1, 0] - lg[0, 1]) * n[2])
         return d, omega
 
     @wp.func(module=module)

@@ -169,8 +169,11 @@ def compare_active_region(name, terrain, depth, end_time, friction, device, prec
     off, sim_off = run_case(name, terrain, depth, end_time, friction, device, precision, model=model,
                             physics=physics, active_region=False)
     diff = float(np.abs(sim_on.field("depth") - sim_off.field("depth")).max())
+    # cells launched per step, averaged (the steps of a chunk share its region; the last chunk
+    # may stop early, so this slightly overcounts)
+    region = sim_on.solver.region_cell_chunks / max(on["steps"], 1)
     return _report({"scene": f"{name}_active_region", "model": model, "device": device, "simulated_s": end_time,
-                    "wall_active_s": on["wall_s"], "wall_full_s": off["wall_s"],
+                    "wall_active_s": on["wall_s"], "wall_full_s": off["wall_s"], "mean_region_cells": round(region),
                     "speedup": off["wall_s"] / on["wall_s"], "max_depth_difference": diff,
                     "steps": [on["steps"], off["steps"]]})
 

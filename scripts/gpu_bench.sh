@@ -7,7 +7,8 @@
 # PARTS picks what runs (default kernels scenes ensemble, about 8 minutes): PARTS=ensemble bash scripts/gpu_bench.sh
 #   sweep:     the Hsiaolin-size run at other CUDA block sizes (BLOCK_DIMS, default "128 512")
 #   options:   the Hsiaolin-size run and 4096^2 kernels under other Warp module options (OPTION_SETS)
-#   check:     scripts/gpu_check.py (CUDA against the CPU in float64 on the chute) under OPTION_SETS
+#   check:     scripts/gpu_check.py (CUDA against the CPU in float64 on the chute, the references from
+#              .carry/gpu_check_reference.npz) under OPTION_SETS
 #   snapshots: Colima with a snapshot every 10 s, written in the foreground and in the background
 #   baseline:  the kernel and scene benchmarks of an older tree in .carry/base/base.tar.xz (made with
 #              `git archive COMMIT kernels warpflow dem scripts pyproject.toml | xz > .carry/base/base.tar.xz`),
@@ -63,7 +64,10 @@ fi
 # CUDA against the CPU (float64) on the chute, granular and full model, under the OPTION_SETS too
 if part check; then
     IFS='|' read -r -a sets <<< "${OPTION_SETS:-}"
-    python3 scripts/gpu_check.py --models granular full --cuda-options '' "${sets[@]}" --out "$OUT/gpu_check.json" \
+    # the CPU float64 references come from this machine's carry (the CUDA-only Warp has no CPU compiler):
+    # python scripts/gpu_check.py --models granular full --write-reference .carry/gpu_check_reference.npz
+    python3 scripts/gpu_check.py --models granular full --reference .carry/gpu_check_reference.npz \
+        --cuda-options '' "${sets[@]}" --out "$OUT/gpu_check.json" \
         2>&1 | grep -v '^Warp\|^Module' | tee "$OUT/gpu_check.txt"
 fi
 part snapshots && python3 scripts/bench_scenes.py --device cuda --data .carry/data --scenes ${SNAPSHOT_SCENES:-colima hsiaolin} \

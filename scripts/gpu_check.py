@@ -9,6 +9,10 @@ with the full two-phase model, pore pressure and hypoplasticity active (the valu
 scripts/tradeoff.py). Each ``--cuda-options`` entry (WARPFLOW_CUDA_OPTIONS, JSON; '' for the
 scene's settings: CUDA fast math on) repeats the CUDA runs compiled with those options, e.g.
 '{"fast_math": false}' for IEEE arithmetic.
+
+The CUDA-only Warp of the GPU machine has no CPU compiler, so the CPU reference is computed
+here and carried: ``--write-reference .carry/gpu_check_reference.npz`` (no CUDA runs), then on the
+GPU machine ``--reference .carry/gpu_check_reference.npz``.
 """
 
 from __future__ import annotations
@@ -50,13 +54,32 @@ def main(argv=None):
     ap.add_argument("--cuda-options", nargs="+", default=[""], metavar="JSON",
                     help=f"{CUDA_OPTIONS_ENV} values to compare ('' = the scene's settings)")
     ap.add_argument("--out", default=None)
+    ap.add_argument("--write-reference", default=None, metavar="NPZ",
+                    help="only run the CPU float64 references and save them (for --reference elsewhere)")
+    ap.add_argument("--reference", default=None, metavar="NPZ",
+                    help="the CPU float64 references saved by --write-reference (no CPU runs here)")
     args = ap.parse_args(argv)
     rows = []
+    saved = dict(np.load(args.reference)) if args.reference else {}
+    references = {}
     for model in args.models:
-        ref, st, dm, wall = run("cpu", "float64", True, model)
+        if args.reference:
+            if f"{model}_depth" not in saved:
+                raise SystemExit(f"{args.reference} has no reference for model {model!r}; "
+                                 f"it has {sorted(k[:-6] for k in saved if k.endswith('_depth'))}")
+            ref = saved[f"{model}_depth"]
+            steps, dm, wall = (saved[f"{model}_{k}"].item() for k in ("steps", "mass_change", "wall_s"))
+        else:
+            ref, st, dm, wall = run("cpu", "float64", True, model)
+            steps = st.steps
+        references.update({f"{model}_depth": ref, f"{model}_steps": steps, f"{model}_mass_change": dm,
+                           f"{model}_wall_s": wall})
         rows.append(dict(model=model, device="cpu", precision="float64", active=True, cuda_options="",
-                         steps=st.steps, wall_s=wall, mass_change=dm, rel_l1_vs_cpu64=0.0))
+                         steps=int(steps), wall_s=float(wall), mass_change=float(dm), rel_l1_vs_cpu64=0.0,
+                         reference=args.reference or "computed here"))
         print(json.dumps(rows[-1]), flush=True)
+        if args.write_reference:
+            continue
         for cuda_options in args.cuda_options:
             os.environ[CUDA_OPTIONS_ENV] = cuda_options
             for precision in ("float64", "float32"):
@@ -67,6 +90,8 @@ def main(argv=None):
                                      rel_l1_vs_cpu64=float(np.abs(h - ref).sum() / np.abs(ref).sum())))
                     print(json.dumps(rows[-1]), flush=True)
         os.environ.pop(CUDA_OPTIONS_ENV, None)
+    if args.write_reference:
+        np.savez_compressed(args.write_reference, **references)
     if args.out:
         Path(args.out).write_text(json.dumps(rows, indent=2))
 

@@ -432,6 +432,7 @@ def init_launch_settings(solver, threads: int, active_region: bool) -> None:
     solver.use_graphs = True
     solver._graphs = {}
     solver._graph_region_now = None  # the region of the graphs being replayed (_graph_region)
+    solver.region_cell_chunks = 0  # sum over chunks of region cells x chunk steps (bench_scenes: mean region size)
     solver._commands = {}  # recorded CPU launches (`recorded`)
 
 
@@ -800,6 +801,7 @@ class SinglePhaseSolver:
                 region = self._quantised(region)
                 if self.device.is_cuda and self.use_graphs:
                     region = self._graph_region(region)
+            self.region_cell_chunks += (region[1] - region[0]) * (region[3] - region[2]) * chunk
             if self.device.is_cuda and self.use_graphs:
                 self._replay(region, chunk)
             else:
