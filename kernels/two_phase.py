@@ -976,21 +976,29 @@ def _build(opt: TwoPhaseOptions, row_loop: bool, fast_math: bool):
                 out[K_E] = real(0.0)
         return out
 
+    @wp.func(module=module)
+    def store_primitives(state: wp.array3d(dtype=real), zx: wp.array2d(dtype=real), zy: wp.array2d(dtype=real),
+                         row: int, col: int, p: Params, prim: wp.array3d(dtype=real)):
+        """The primitives (`load_cell`) and Riemann invariant of one cell, from its stored state,
+        into ``prim``: computed once per cell and stage instead of in each of the eight face
+        stencils (four along the normal, four tangential neighbours for the viscous stress) and
+        five update neighbours that read them (a pure function of the cell's state, so all
+        readers see the same value). Each state buffer has its own ``prim``, written by whatever
+        writes the buffer (the update, the ghost fills, `primitives` after a host write)."""
+        cell = load_cell(state, zx, zy, row, col, p)
+        for k in range(NSTORED):
+            prim[k, row, col] = cell[STORED[k]]
+        prim[P_RIEMANN, row, col] = riemann_speed(cell, p)
+
     @cell_kernel
     def primitives(state: wp.array3d(dtype=real), zx: wp.array2d(dtype=real), zy: wp.array2d(dtype=real),
                    p: Params, prim: wp.array3d(dtype=real), row0: int, col0: int, ncols: int):
-        """Per stage, every cell the stage's stencils read (padded rows and columns from ``row0``,
-        ``col0``): its primitives (`load_cell`) and Riemann invariant, computed once instead of in
-        each of the eight face stencils (four along the normal, four tangential neighbours for
-        the viscous stress) and five update neighbours that read them (a pure function of the
-        cell, so all readers see the same value)."""
+        """`store_primitives` of the padded rows and columns from ``row0``, ``col0`` (the whole
+        padded grid after the state was set from the host)."""
         j, i = wp.tid()
         row = j + row0
         for col in range(i + col0, columns_end(i + col0, col0, ncols)):
-            cell = load_cell(state, zx, zy, row, col, p)
-            for k in range(NSTORED):
-                prim[k, row, col] = cell[STORED[k]]
-            prim[P_RIEMANN, row, col] = riemann_speed(cell, p)
+            store_primitives(state, zx, zy, row, col, p, prim)
 
     @wp.func(module=module)
     def read_cell(prim: wp.array3d(dtype=real), row: int, col: int) -> vecC:
@@ -1210,14 +1218,16 @@ def _build(opt: TwoPhaseOptions, row_loop: bool, fast_math: bool):
         max_solid_fraction: wp.array(dtype=real),
         time_arr: wp.array(dtype=wp.float64), arrival_depth: real, max_depth: wp.array2d(dtype=real),
         max_speed: wp.array2d(dtype=real), arrival_time: wp.array2d(dtype=wp.float64), with_maxima: int,
-        row0: int, col0: int, ncols: int, slot: int,
+        prim_out: wp.array3d(dtype=real), row0: int, col0: int, ncols: int, slot: int,
     ):
         """One Euler sub-step U* = U_in + dt L(U_in) with the implicit and clipped terms, then
         U_out = base_weight U_base + stage_weight U* (SSP Runge-Kutta, MODEL §5.4, §5.7).
 
         Reductions go to element ``slot`` of their arrays (one per band of rows, as single_phase).
         ``with_maxima`` (the last stage, maxima tracked): the hazard maxima of the cells written
-        (record_maxima, from the values stored; an empty cell changes none)."""
+        (record_maxima, from the values stored; an empty cell changes none). ``prim_out``: the
+        primitives of the cells written (`store_primitives`, from the values stored), which the
+        next stage's stencils read."""
         jj, ii_tid = wp.tid()
         jj += row0
         for ii in range(ii_tid + col0, columns_end(ii_tid + col0, col0, ncols)):
@@ -1229,6 +1239,7 @@ def _build(opt: TwoPhaseOptions, row_loop: bool, fast_math: bool):
                 for f in range(NFIELDS):
                     state_out[f, j, i] = state_in[f, j, i]
                 static_out[j, i] = static_in[j, i]
+                store_primitives(state_out, zx, zy, j, i, p, prim_out)
                 if with_maxima == 1:
                     record_maxima(state_out, zx, zy, p, time_arr[0], arrival_depth, max_depth, max_speed, arrival_time,
                                   j, i, jj, ii)
@@ -1241,6 +1252,7 @@ def _build(opt: TwoPhaseOptions, row_loop: bool, fast_math: bool):
                 for f in range(NFIELDS):
                     state_out[f, j, i] = real(0.0)
                 static_out[j, i] = 1
+                store_primitives(state_out, zx, zy, j, i, p, prim_out)
                 continue
             zx0 = zx[j, i]
             zy0 = zy[j, i]
@@ -1609,6 +1621,7 @@ def _build(opt: TwoPhaseOptions, row_loop: bool, fast_math: bool):
                 wp.atomic_max(speed_max, slot, speed)
                 if q_new > dry_mass:
                     wp.atomic_max(max_solid_fraction, slot, qs_new / q_new)
+            store_primitives(state_out, zx, zy, j, i, p, prim_out)
             if with_maxima == 1:
                 record_maxima(state_out, zx, zy, p, time_arr[0], arrival_depth, max_depth, max_speed, arrival_time,
                               j, i, jj, ii)
@@ -1682,12 +1695,12 @@ def _build(opt: TwoPhaseOptions, row_loop: bool, fast_math: bool):
     @wp.kernel(module=module)
     def fill_ghosts_x(state: wp.array3d(dtype=real), static_flags: wp.array2d(dtype=wp.int32),
                       zx: wp.array2d(dtype=real), zy: wp.array2d(dtype=real), rise: wp.array2d(dtype=real),
-                      nx: int, wall_west: int, wall_east: int, row0: int):
+                      nx: int, wall_west: int, wall_east: int, p: Params, prim: wp.array3d(dtype=real), row0: int):
         """West/east ghost columns: zero-gradient in the primitives ("open") or mirrored walls.
 
         A wall mirrors the free surface w = zc + c h, not the depth (``rise`` = ghost bed minus
         mirror-cell bed), so a lake at rest against a wall on a slope stays at rest; velocities
-        are mirrored, fractions, e and Z copied."""
+        are mirrored, fractions, e and Z copied; their primitives go to ``prim``."""
         j, k = wp.tid()
         j += row0  # padded rows from row0
         side = k / G
@@ -1721,11 +1734,12 @@ def _build(opt: TwoPhaseOptions, row_loop: bool, fast_math: bool):
                 else:
                     state[m, j, ig] = wp.max(state[m, j, ig], real(0.0))
         static_flags[j, ig] = static_flags[j, isrc]
+        store_primitives(state, zx, zy, j, ig, p, prim)
 
     @wp.kernel(module=module)
     def fill_ghosts_y(state: wp.array3d(dtype=real), static_flags: wp.array2d(dtype=wp.int32),
                       zx: wp.array2d(dtype=real), zy: wp.array2d(dtype=real), rise: wp.array2d(dtype=real),
-                      ny: int, wall_south: int, wall_north: int, k0: int):
+                      ny: int, wall_south: int, wall_north: int, p: Params, prim: wp.array3d(dtype=real), k0: int):
         """South/north ghost rows (whole padded width, so corners are filled too), layers from
         ``k0`` (0..G-1 south, G..2G-1 north)."""
         k, i = wp.tid()
@@ -1760,6 +1774,7 @@ def _build(opt: TwoPhaseOptions, row_loop: bool, fast_math: bool):
                 else:
                     state[m, jg, i] = wp.max(state[m, jg, i], real(0.0))
         static_flags[jg, i] = static_flags[jsrc, i]
+        store_primitives(state, zx, zy, jg, i, p, prim)
 
     probe_hypoplastic = None
     if hypo:

@@ -54,14 +54,15 @@ def bytes_per_cell_step(precision: str, stages: int = 2) -> int:
 def two_phase_bytes_per_cell_step(precision: str, fields: int, faces: int, primitives: int,
                                   stages: int = 2) -> int:
     """The same count for the two-phase kernels (``fields`` state components, ``faces`` components
-    per face, ``primitives`` stored per cell): primitives reads the state and zx, zy and writes its
-    components; face_x/face_y read the primitives, the static flag and 2 bed offsets and write their
-    faces; drain reads both phase masses and one mass component per phase and direction and writes
-    2 factors; update reads state, primitives, static, base state, both face arrays, 2 factors and
-    5 geometry arrays and writes the state and the static flag."""
+    per face, ``primitives`` stored per cell): face_x/face_y read the primitives, the static flag
+    and 2 bed offsets and write their faces; drain reads both phase masses and one mass component
+    per phase and direction and writes 2 factors; update reads state, primitives, static, base
+    state, both face arrays, 2 factors and 5 geometry arrays and writes the state, the static flag
+    and the primitives of the new state (since the eighth session; before, a primitives kernel
+    read the state and zx, zy again to write them, (fields + 2) * r more per stage)."""
     r = 8 if precision == "float64" else 4
     i = 4
-    prim = (fields + 2 + primitives) * r
+    prim = primitives * r
     face = 2 * ((primitives + 2 + faces) * r + i)
     drain = (2 + 4 + 2) * r
     update = (2 * fields + primitives + 2 * faces + 2 + 5 + fields) * r + 2 * i

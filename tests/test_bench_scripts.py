@@ -34,7 +34,9 @@ def test_bench_breakdown_quick_times_every_kernel_of_a_step(tmp_path):
     rows = _script("bench_breakdown").main(["--quick", "--csv", str(tmp_path / "b.csv")])
     for model in ("granular", "full"):
         mine = [r for r in rows if r["model"] == model]
-        assert {"primitives", "face_x", "face_y", "drain", "update", "choose_dt"} <= {r["kernel"] for r in mine}
+        # (the two-phase update stores the primitives of the state it writes: no primitives kernel)
+        kernels = {"face_x", "face_y", "drain", "update", "choose_dt"} | ({"primitives"} if model == "granular" else set())
+        assert kernels <= {r["kernel"] for r in mine}
         assert all(r["ms_per_step"] > 0 for r in mine)
         assert math.isclose(sum(r["share"] for r in mine), 1.0, rel_tol=1e-9)
     assert (tmp_path / "b.csv").read_text().count("\n") == len(rows) + 1

@@ -179,7 +179,8 @@ class _InOrder:
 
         s = self.solver
         edges = [b0 for b0, _ in s._bands(0, s.ny, 0, s.nx)[1:]]
-        prim = list(s.primitives.values()) if hasattr(s, "primitives") else [s.prim]
+        # (the two-phase primitives are stored with the state by the stage before, not scratch)
+        prim = list(s.primitives.values()) if hasattr(s, "primitives") else []
         for arrays, offset in ((prim + [s.theta], GHOST), ([s.faces_x, s.faces_y], 0)):
             for a in arrays:
                 v = a.numpy()  # a view of the CPU array

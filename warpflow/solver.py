@@ -194,8 +194,8 @@ def reset_work_arrays(solver) -> None:
     prim = getattr(solver, "primitives", None)
     for arr in (prim.values() if isinstance(prim, dict) else ()):
         arr.zero_()
-    if getattr(solver, "prim", None) is not None:
-        solver.prim.zero_()
+    for arr in getattr(solver, "prims", ()):  # two-phase: refreshed from the state after the write
+        arr.zero_()
 
 
 def used_slots(solver) -> int:

@@ -141,8 +141,11 @@ class TwoPhaseSolver:
         self.faces_x = wp.zeros((nface, self.ny, self.nx + 1), dtype=self.real, device=self.device)
         self.faces_y = wp.zeros((nface, self.ny + 1, self.nx), dtype=self.real, device=self.device)
         self.theta = wp.ones((2,) + shape, dtype=self.real, device=self.device)
-        # per stage: the primitives and Riemann invariant of each cell the stencils read
-        self.prim = wp.zeros((self.kernels.primitive_components,) + shape, dtype=self.real, device=self.device)
+        # the primitives and Riemann invariant of every cell of each buffer (the stencils read them),
+        # written with the buffer: by the update, the ghost fills, and `_refresh_primitives` after
+        # the host set the state
+        self.prims = [wp.zeros((self.kernels.primitive_components,) + shape, dtype=self.real, device=self.device)
+                      for _ in range(nbuf)]
         self.time_arr = wp.zeros(1, dtype=wp.float64, device=self.device)
         self.dt_arr = wp.zeros(1, dtype=wp.float64, device=self.device)
         self.target_arr = wp.zeros(1, dtype=wp.float64, device=self.device)
@@ -275,6 +278,7 @@ class TwoPhaseSolver:
         static[GHOST:-GHOST, GHOST:-GHOST] = held.astype(np.int32)
         self._static[0].assign(wp.array(static, dtype=wp.int32, device=self.device))
         self._fill_ghosts(0)
+        self._refresh_primitives()
         self._initial_speed()
 
     def lake_at_rest(self, level: float) -> np.ndarray:
@@ -412,6 +416,7 @@ class TwoPhaseSolver:
             for name in ("max_depth", "max_speed", "arrival_time"):
                 arr = getattr(self, name)
                 arr.assign(wp.array(np.asarray(d[name]), dtype=arr.dtype, device=self.device))
+        self._refresh_primitives()
 
     # ------------------------------------------------------------------ hazard maxima
 
@@ -451,10 +456,17 @@ class TwoPhaseSolver:
         ghost_phases(self, bands,
                      lambda row0, rows: (self.kernels.fill_ghosts_x, (rows, 2 * GHOST), [
                          self._buffers[b], self._static[b], g["zx"], g["zy"], g["rise_x"], self.nx,
-                         int(bd.west), int(bd.east), row0]),
+                         int(bd.west), int(bd.east), self.params, self.prims[b], row0]),
                      lambda k0, layers: (self.kernels.fill_ghosts_y, (layers, self.nx + 2 * GHOST), [
                          self._buffers[b], self._static[b], g["zx"], g["zy"], g["rise_y"], self.ny,
-                         int(bd.south), int(bd.north), k0]))
+                         int(bd.south), int(bd.north), self.params, self.prims[b], k0]))
+
+    def _refresh_primitives(self):
+        """The primitives of every cell of every buffer from its state (after a host write)."""
+        rows, cols = self.ny + 2 * GHOST, self.nx + 2 * GHOST
+        for buf, prim in zip(self._buffers, self.prims):
+            self.wp.launch(self.kernels.primitives, dim=cell_dim(self.kernels, rows, cols), inputs=[
+                buf, self.geometry["zx"], self.geometry["zy"], self.params, prim, 0, 0, cols], device=self.device)
 
     def _initial_speed(self):
         self.speed_max.zero_()
@@ -519,31 +531,31 @@ class TwoPhaseSolver:
         plan = [(0, 0, 1), (1, 0, 0)] if self.integrator == "rk2" else [(0, 0, 1), (1, 0, 2), (2, 0, 0)]
         bands = self._bands(r0, r1, c0, c1)
         # rows of each band's own faces and draining factors (warpflow.solver.halo_rows): one
-        # meeting per stage; the primitives of every cell their stencils read, two cells beyond
-        # (padded indices; GHOST = 2: always inside the padded array)
+        # meeting per stage. The stencils read the primitives of the stage's input buffer, which
+        # the update and the ghost fills that wrote it stored (cells outside the region are dry
+        # and unchanged, and so are their primitives)
         halos = halo_rows(bands, r0, r1)
         edges = reaches_ghosts(self, region)  # else the ghosts stay as they are
-        pc0, pc1 = c0 + GHOST - 2, c1 + GHOST + 2
         for n, ((a, b), (src, base, dst)) in enumerate(zip(stages, plan)):
             last = n == len(stages) - 1
             si, sb, so = self._buffers[src], self._buffers[base], self._buffers[dst]
-            self._phase([(k.primitives, cell_dim(k, e1 - e0 + 4, pc1 - pc0), [
-                si, g["zx"], g["zy"], self.params, self.prim, e0 + GHOST - 2, pc0, pc1 - pc0]) for e0, e1 in halos])
+            pi = self.prims[src]
             self._phase([(k.face_y, cell_dim(k, e1 - e0 + 1, c1 - c0), [
-                si, self.prim, self._static[src], g["zx"], g["zy"], g["d_south"], g["d_north"], self.params, self.faces_y,
-                e0, c0, c1 - c0]) for e0, e1 in halos], follows=True, side=True)
+                si, pi, self._static[src], g["zx"], g["zy"], g["d_south"], g["d_north"], self.params, self.faces_y,
+                e0, c0, c1 - c0]) for e0, e1 in halos], side=True)
             self._phase([(k.face_x, cell_dim(k, e1 - e0, c1 - c0 + 1), [
-                si, self.prim, self._static[src], g["zx"], g["zy"], g["d_west"], g["d_east"], self.params, self.faces_x,
+                si, pi, self._static[src], g["zx"], g["zy"], g["d_west"], g["d_east"], self.params, self.faces_x,
                 e0, c0, c1 - c0 + 1]) for e0, e1 in halos], follows=True)
             self._phase([(k.drain, cell_dim(k, e1 - e0, c1 - c0), [
                 si, self.faces_x, self.faces_y, self.dt_arr, self.params, self.theta, e0, c0, c1 - c0])
                 for e0, e1 in halos], follows=True, join=True)
             self._phase([(k.update, cell_dim(k, b1 - b0, c1 - c0), [
-                si, self.prim, self._static[src], sb, self.faces_x, self.faces_y, self.theta,
+                si, pi, self._static[src], sb, self.faces_x, self.faces_y, self.theta,
                 g["zx"], g["zy"], g["zxx"], g["zxy"], g["zyy"], g["d_west"], g["d_east"], g["d_south"], g["d_north"],
                 self.dt_arr, self.real(a), self.real(b), self.params,
                 so, self._static[dst], self.speed_max, int(last),
-                self.negative_count, self.negative_mass, self.max_nu, *maxima_args(self, last), b0, c0, c1 - c0, slot])
+                self.negative_count, self.negative_mass, self.max_nu, *maxima_args(self, last), self.prims[dst],
+                b0, c0, c1 - c0, slot])
                 for slot, (b0, b1) in zip(range(0, REDUCTION_SLOTS, SLOT_STRIDE), bands)], follows=True)
             if edges:
                 self._fill_ghosts(dst, bands)
