@@ -271,9 +271,12 @@ def _build(opt: TwoPhaseOptions, row_loop: bool, fast_math: bool):
     def desingularised_ratio(q: real, qu: real, p: Params) -> real:
         """u = sqrt(2) q (qu) / sqrt(q^4 + max(q^4, eps^4)), eps a fixed depth (MODEL §5.4, §9 f. 1, 20).
 
-        Used for the phase velocities (q = h nu_a) and the tracers e (q = h nu_f), Z (q = h nu_s)."""
+        Used for the phase velocities (q = h nu_a) and the tracers e (q = h nu_f), Z (q = h nu_s).
+        Where q >= eps the root is sqrt(2) q^2 and u = qu / q exactly (no square root: most cells)."""
         q4 = q * q * q * q
-        return real(1.4142135623730951) * q * qu / wp.sqrt(q4 + wp.max(q4, p.desing_depth4))
+        if q4 >= p.desing_depth4:
+            return qu / q
+        return real(1.4142135623730951) * q * qu / wp.sqrt(q4 + p.desing_depth4)
 
     @wp.func(module=module)
     def curvature_kappa(vx: real, vy: real, zxx: real, zxy: real, zyy: real, c: real) -> real:
@@ -301,22 +304,22 @@ def _build(opt: TwoPhaseOptions, row_loop: bool, fast_math: bool):
         qs = state[F_QS, row, col]
         qf = state[F_QF, row, col]
         q = qs + qf
-        hs = qs / jac
-        hf = qf / jac
-        out[C_H] = q / jac
+        hs = qs * c
+        hf = qf * c
+        out[C_H] = q * c
         if q > real(0.0):
             out[C_NU] = qs / q
-        out[C_VSN] = desingularised_ratio(hs, state[F_MSX, row, col] / jac, p)
-        out[C_VST] = desingularised_ratio(hs, state[F_MSY, row, col] / jac, p)
-        out[C_VFN] = desingularised_ratio(hf, state[F_MFX, row, col] / jac, p)
-        out[C_VFT] = desingularised_ratio(hf, state[F_MFY, row, col] / jac, p)
+        out[C_VSN] = desingularised_ratio(hs, state[F_MSX, row, col] * c, p)
+        out[C_VST] = desingularised_ratio(hs, state[F_MSY, row, col] * c, p)
+        out[C_VFN] = desingularised_ratio(hf, state[F_MFX, row, col] * c, p)
+        out[C_VFT] = desingularised_ratio(hf, state[F_MFY, row, col] * c, p)
         if wp.static(pore):
-            out[C_E] = desingularised_ratio(hf, state[F_QE, row, col] / jac, p)
+            out[C_E] = desingularised_ratio(hf, state[F_QE, row, col] * c, p)
         if wp.static(hypo):
-            out[C_ZNN] = desingularised_ratio(hs, state[F_Z11, row, col] / jac, p)
-            out[C_ZTT] = desingularised_ratio(hs, state[F_Z22, row, col] / jac, p)
-            out[C_ZNT] = desingularised_ratio(hs, state[F_Z12, row, col] / jac, p)
-            out[C_Z33] = desingularised_ratio(hs, state[F_Z33, row, col] / jac, p)
+            out[C_ZNN] = desingularised_ratio(hs, state[F_Z11, row, col] * c, p)
+            out[C_ZTT] = desingularised_ratio(hs, state[F_Z22, row, col] * c, p)
+            out[C_ZNT] = desingularised_ratio(hs, state[F_Z12, row, col] * c, p)
+            out[C_Z33] = desingularised_ratio(hs, state[F_Z33, row, col] * c, p)
         out[C_ZN] = gx
         out[C_ZT] = gy
         out[C_C] = c
@@ -1510,14 +1513,14 @@ def _build(opt: TwoPhaseOptions, row_loop: bool, fast_math: bool):
                 msy_new = real(0.0)
             elif qs_new < thin_mass:
                 # thin layer: store the desingularised momentum m = q v(q, m) (single_phase.update)
-                msx_new = qs_new * desingularised_ratio(qs_new / jac0, msx_new / jac0, p)
-                msy_new = qs_new * desingularised_ratio(qs_new / jac0, msy_new / jac0, p)
+                msx_new = qs_new * desingularised_ratio(qs_new * c0, msx_new * c0, p)
+                msy_new = qs_new * desingularised_ratio(qs_new * c0, msy_new * c0, p)
             if qf_new < dry_mass:
                 mfx_new = real(0.0)
                 mfy_new = real(0.0)
             elif qf_new < thin_mass:
-                mfx_new = qf_new * desingularised_ratio(qf_new / jac0, mfx_new / jac0, p)
-                mfy_new = qf_new * desingularised_ratio(qf_new / jac0, mfy_new / jac0, p)
+                mfx_new = qf_new * desingularised_ratio(qf_new * c0, mfx_new * c0, p)
+                mfy_new = qf_new * desingularised_ratio(qf_new * c0, mfy_new * c0, p)
             if qs_new + qf_new <= real(0.0):
                 # an empty cell is static; a film below h_dry is not (it may still spread, as the
                 # single-phase fluid's does), a friction-held solid is (§9 finding 5)
@@ -1543,14 +1546,14 @@ def _build(opt: TwoPhaseOptions, row_loop: bool, fast_math: bool):
                 e_bound = real(0.0)
                 if wp.static(pore):
                     e_bound = e0
-                bound = wp.max(real(0.0), bound - real(2.0) * wave_speed((qs_new + qf_new) / jac0, c0, real(1.0),
+                bound = wp.max(real(0.0), bound - real(2.0) * wave_speed((qs_new + qf_new) * c0, c0, real(1.0),
                                                                           e_bound, p))
                 if qs_new > real(0.0):
                     msx_new, msy_new = capped_momentum(qs_new, msx_new, msy_new, zx0, zy0, bound)
                 if qf_new > real(0.0):
                     mfx_new, mfy_new = capped_momentum(qf_new, mfx_new, mfy_new, zx0, zy0, bound)
             q_new = qs_new + qf_new
-            h_new = q_new / jac0
+            h_new = q_new * c0
             e_new = real(0.0)
             if wp.static(pore):
                 qe_new = base_weight * state_base[F_QE, j, i] + stage_weight * qe_star
@@ -1564,9 +1567,9 @@ def _build(opt: TwoPhaseOptions, row_loop: bool, fast_math: bool):
                 elif qf_new < thin_mass:
                     if wp.static(thin_reset):
                         # thin layer: store the desingularised content q e(q, qe), as the momentum (BUG-9)
-                        qe_new = qf_new * desingularised_ratio(qf_new / jac0, qe_new / jac0, p)
+                        qe_new = qf_new * desingularised_ratio(qf_new * c0, qe_new * c0, p)
                 state_out[F_QE, j, i] = qe_new
-                e_new = desingularised_ratio(qf_new / jac0, qe_new / jac0, p)
+                e_new = desingularised_ratio(qf_new * c0, qe_new * c0, p)
             if wp.static(hypo):
                 zn11 = base_weight * state_base[F_Z11, j, i] + stage_weight * zs11
                 zn22 = base_weight * state_base[F_Z22, j, i] + stage_weight * zs22
@@ -1595,11 +1598,11 @@ def _build(opt: TwoPhaseOptions, row_loop: bool, fast_math: bool):
                         # cell, so without this a draining cell kept its content and each drain-refill
                         # cycle multiplied its ratio (Colima: 1e12 in 1-3 mm cells, carried into the
                         # deposit as Z = -6e10, then NaN; BUG-9)
-                        hs_new = qs_new / jac0
-                        zn11 = qs_new * desingularised_ratio(hs_new, zn11 / jac0, p)
-                        zn22 = qs_new * desingularised_ratio(hs_new, zn22 / jac0, p)
-                        zn12 = qs_new * desingularised_ratio(hs_new, zn12 / jac0, p)
-                        zn33 = qs_new * desingularised_ratio(hs_new, zn33 / jac0, p)
+                        hs_new = qs_new * c0
+                        zn11 = qs_new * desingularised_ratio(hs_new, zn11 * c0, p)
+                        zn22 = qs_new * desingularised_ratio(hs_new, zn22 * c0, p)
+                        zn12 = qs_new * desingularised_ratio(hs_new, zn12 * c0, p)
+                        zn33 = qs_new * desingularised_ratio(hs_new, zn33 * c0, p)
                 state_out[F_Z11, j, i] = zn11
                 state_out[F_Z22, j, i] = zn22
                 state_out[F_Z12, j, i] = zn12
@@ -1612,12 +1615,12 @@ def _build(opt: TwoPhaseOptions, row_loop: bool, fast_math: bool):
             state_out[F_MFY, j, i] = mfy_new
             static_out[j, i] = is_static
             if last_stage == 1:
-                hs = qs_new / jac0
-                hf = qf_new / jac0
-                speed = cell_speed(h_new, desingularised_ratio(hs, msx_new / jac0, p),
-                                   desingularised_ratio(hs, msy_new / jac0, p),
-                                   desingularised_ratio(hf, mfx_new / jac0, p),
-                                   desingularised_ratio(hf, mfy_new / jac0, p), e_new, zx0, zy0, p)
+                hs = qs_new * c0
+                hf = qf_new * c0
+                speed = cell_speed(h_new, desingularised_ratio(hs, msx_new * c0, p),
+                                   desingularised_ratio(hs, msy_new * c0, p),
+                                   desingularised_ratio(hf, mfx_new * c0, p),
+                                   desingularised_ratio(hf, mfy_new * c0, p), e_new, zx0, zy0, p)
                 wp.atomic_max(speed_max, slot, speed)
                 if q_new > dry_mass:
                     wp.atomic_max(max_solid_fraction, slot, qs_new / q_new)
