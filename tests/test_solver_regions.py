@@ -163,6 +163,51 @@ def test_interior_regions_skip_ghost_fills_and_outflow_matches(model):
         np.testing.assert_array_equal(a[k], b[k], err_msg=k)
 
 
+@pytest.mark.parametrize("integrator, threads", [("rk2", 2), ("rk3", 1)])
+def test_two_phase_primitives_stay_those_of_their_buffers(integrator, threads):
+    """The two-phase stencils read primitives that the update and the ghost fills store with the
+    state (no per-stage primitives kernel): after every step, each Runge-Kutta buffer's array
+    equals the primitives computed afresh from that buffer, in every cell of the padded grid
+    (regions recomputed every step, a pile running out through the open east edge, two bands or
+    the three buffers of RK3); the run matches the full domain's bitwise."""
+    from warpflow.kernels.two_phase import TwoPhaseOptions
+    from warpflow.solver import GHOST, cell_dim
+    from warpflow.two_phase_solver import TwoPhaseParameters, TwoPhaseSolver
+
+    terrain = dem.rugged(96, 64, 2.0, amplitude=0.3, base_slope_deg=20.0, seed=2)
+    g = terrain.grid
+    pile = dem.paraboloid_cap(g, g.x0 + 150.0, g.y0 + 64.0, 8.0, 8.0, 2.0)
+
+    def make(active):
+        s = TwoPhaseSolver(terrain.z, g.dx, g.dy, TwoPhaseOptions(precision="float64", pore_pressure=True,
+                                                                  hypoplasticity=True),
+                           TwoPhaseParameters(basal_friction_deg=10.0, cfl=0.2, dry_depth=1e-4,
+                                              desingularisation_depth=1e-3, euler=0.00125, euler_basal=0.125,
+                                              hypoplastic_number=1.5),
+                           Boundaries(False, False, False, False), integrator=integrator, threads=threads,
+                           active_region=active)
+        s.set_state(pile, 0.0, 0.0, solid_fraction=0.6, pore_pressure=0.001, stress=0.1)
+        return s
+
+    active, full = make(True), make(False)
+    active.region_refresh = 1
+    k = active.kernels
+    rows, cols = active.ny + 2 * GHOST, active.nx + 2 * GHOST
+    fresh = active.wp.zeros_like(active.prims[0])
+    volume0 = active.volume()
+    for step in range(120):
+        active.step(1e30)
+        full.step(1e30)
+        for b, (buf, stored) in enumerate(zip(active._buffers, active.prims)):
+            active.wp.launch(k.primitives, dim=cell_dim(k, rows, cols), inputs=[
+                buf, active.geometry["zx"], active.geometry["zy"], active.params, fresh, 0, 0, cols])
+            np.testing.assert_array_equal(stored.numpy(), fresh.numpy(), err_msg=f"step {step}, buffer {b}")
+    assert active.volume() < 0.99 * volume0, "no mass left through the east edge"
+    a, b = active.checkpoint(), full.checkpoint()
+    for name in a:
+        np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+
+
 class _InOrder:
     """A stand-in `BandRunner` that runs the bands of each segment one after another in
     ``order``, on the calling thread, after filling the scratch arrays (primitives, faces,
