@@ -980,6 +980,13 @@ def _build(opt: TwoPhaseOptions, row_loop: bool, fast_math: bool):
         return out
 
     @wp.func(module=module)
+    def store_cell_primitives(cell: vecC, row: int, col: int, p: Params, prim: wp.array3d(dtype=real)):
+        """The stored components of primitives ``cell`` (`load_cell`) and its Riemann invariant."""
+        for k in range(NSTORED):
+            prim[k, row, col] = cell[STORED[k]]
+        prim[P_RIEMANN, row, col] = riemann_speed(cell, p)
+
+    @wp.func(module=module)
     def store_primitives(state: wp.array3d(dtype=real), zx: wp.array2d(dtype=real), zy: wp.array2d(dtype=real),
                          row: int, col: int, p: Params, prim: wp.array3d(dtype=real)):
         """The primitives (`load_cell`) and Riemann invariant of one cell, from its stored state,
@@ -988,10 +995,7 @@ def _build(opt: TwoPhaseOptions, row_loop: bool, fast_math: bool):
         five update neighbours that read them (a pure function of the cell's state, so all
         readers see the same value). Each state buffer has its own ``prim``, written by whatever
         writes the buffer (the update, the ghost fills, `primitives` after a host write)."""
-        cell = load_cell(state, zx, zy, row, col, p)
-        for k in range(NSTORED):
-            prim[k, row, col] = cell[STORED[k]]
-        prim[P_RIEMANN, row, col] = riemann_speed(cell, p)
+        store_cell_primitives(load_cell(state, zx, zy, row, col, p), row, col, p, prim)
 
     @cell_kernel
     def primitives(state: wp.array3d(dtype=real), zx: wp.array2d(dtype=real), zy: wp.array2d(dtype=real),
@@ -1196,14 +1200,22 @@ def _build(opt: TwoPhaseOptions, row_loop: bool, fast_math: bool):
         mixture (mass-weighted mean of the phase velocities), and the first time the depth
         exceeded ``arrival_depth``. The last stage's update calls it for the cells it writes (one
         pass less per step), accumulate_maxima for a whole state."""
-        cell = load_cell(state, zx, zy, j, i, p)
-        h = cell[C_H]
+        record_cell_maxima(load_cell(state, zx, zy, j, i, p), p, time, arrival_depth, max_depth, max_speed,
+                           arrival_time, jj, ii)
+
+    @wp.func(module=module)
+    def record_cell_maxima(
+        cell: vecC, p: Params, time: wp.float64, arrival_depth: real, max_depth: wp.array2d(dtype=real),
+        max_speed: wp.array2d(dtype=real), arrival_time: wp.array2d(dtype=wp.float64), jj: int, ii: int,
+    ):
+        """`record_maxima` of a cell whose primitives ``cell`` (`load_cell`) are at hand."""
         nus = cell[C_NU]
         ws = p.r * nus
         wf = real(1.0) - nus
         vx = (ws * cell[C_VSN] + wf * cell[C_VFN]) / (ws + wf)
         vy = (ws * cell[C_VST] + wf * cell[C_VFT]) / (ws + wf)
-        store_maxima(h, vx, vy, zx[j, i], zy[j, i], time, arrival_depth, max_depth, max_speed, arrival_time, jj, ii)
+        store_maxima(cell[C_H], vx, vy, cell[C_ZN], cell[C_ZT], time, arrival_depth, max_depth, max_speed,
+                     arrival_time, jj, ii)
 
     @cell_kernel
     def update(
@@ -1553,8 +1565,6 @@ def _build(opt: TwoPhaseOptions, row_loop: bool, fast_math: bool):
                 if qf_new > real(0.0):
                     mfx_new, mfy_new = capped_momentum(qf_new, mfx_new, mfy_new, zx0, zy0, bound)
             q_new = qs_new + qf_new
-            h_new = q_new * c0
-            e_new = real(0.0)
             if wp.static(pore):
                 qe_new = base_weight * state_base[F_QE, j, i] + stage_weight * qe_star
                 if wet:
@@ -1569,7 +1579,6 @@ def _build(opt: TwoPhaseOptions, row_loop: bool, fast_math: bool):
                         # thin layer: store the desingularised content q e(q, qe), as the momentum (BUG-9)
                         qe_new = qf_new * desingularised_ratio(qf_new * c0, qe_new * c0, p)
                 state_out[F_QE, j, i] = qe_new
-                e_new = desingularised_ratio(qf_new * c0, qe_new * c0, p)
             if wp.static(hypo):
                 zn11 = base_weight * state_base[F_Z11, j, i] + stage_weight * zs11
                 zn22 = base_weight * state_base[F_Z22, j, i] + stage_weight * zs22
@@ -1614,20 +1623,19 @@ def _build(opt: TwoPhaseOptions, row_loop: bool, fast_math: bool):
             state_out[F_MFX, j, i] = mfx_new
             state_out[F_MFY, j, i] = mfy_new
             static_out[j, i] = is_static
+            # the primitives of the values stored (the next stage's stencils read them), once for
+            # the clock's speed and the maxima too: the velocities and e are the desingularised
+            # ratios of the stored contents, h = q c
+            new_cell = load_cell(state_out, zx, zy, j, i, p)
+            store_cell_primitives(new_cell, j, i, p, prim_out)
             if last_stage == 1:
-                hs = qs_new * c0
-                hf = qf_new * c0
-                speed = cell_speed(h_new, desingularised_ratio(hs, msx_new * c0, p),
-                                   desingularised_ratio(hs, msy_new * c0, p),
-                                   desingularised_ratio(hf, mfx_new * c0, p),
-                                   desingularised_ratio(hf, mfy_new * c0, p), e_new, zx0, zy0, p)
+                speed = cell_speed(new_cell[C_H], new_cell[C_VSN], new_cell[C_VST], new_cell[C_VFN], new_cell[C_VFT],
+                                   new_cell[C_E], zx0, zy0, p)
                 wp.atomic_max(speed_max, slot, speed)
                 if q_new > dry_mass:
                     wp.atomic_max(max_solid_fraction, slot, qs_new / q_new)
-            store_primitives(state_out, zx, zy, j, i, p, prim_out)
             if with_maxima == 1:
-                record_maxima(state_out, zx, zy, p, time_arr[0], arrival_depth, max_depth, max_speed, arrival_time,
-                              j, i, jj, ii)
+                record_cell_maxima(new_cell, p, time_arr[0], arrival_depth, max_depth, max_speed, arrival_time, jj, ii)
 
     # ================================================================ utilities
 
