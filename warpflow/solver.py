@@ -178,8 +178,9 @@ def init_cell_arrays(solver, shape) -> None:
 def reset_work_arrays(solver) -> None:
     """Put every array a step reads besides the state (buffer 0) and its static flags back as a
     new solver has them: the other Runge-Kutta buffers and their flags zero, the faces and the
-    per-stage primitives zero, the draining factors one. `set_state` and `restore` call it, so a
-    solver rewound in place continues exactly as a new one given the same state. Without it, the
+    per-stage primitives zero, the draining factors one (the two-phase solver's primitives are
+    recomputed from every buffer afterwards, `_refresh_primitives`). `set_state` and `restore`
+    call it, so a solver rewound in place continues exactly as a new one given the same state. Without it, the
     cells just outside the active region (which its stencils read) kept what later steps had left
     in the other buffers, and a full-model run rewound to step 40 after step 440 moved mass at its
     front differently from a fresh solver (up to 1e-4 in a step)."""
@@ -193,8 +194,6 @@ def reset_work_arrays(solver) -> None:
     solver.theta.fill_(1.0)
     prim = getattr(solver, "primitives", None)
     for arr in (prim.values() if isinstance(prim, dict) else ()):
-        arr.zero_()
-    for arr in getattr(solver, "prims", ()):  # two-phase: refreshed from the state after the write
         arr.zero_()
 
 

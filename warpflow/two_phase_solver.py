@@ -524,9 +524,10 @@ class TwoPhaseSolver:
         prm = self.parameters
         r0, r1, c0, c1 = region
         # speed_max is in 1/scaled time: dt [s] = CFL sqrt(L/g) / speed
+        # CUDA: the clock, and each stage's face_y, on the side stream alongside face_x (run_phase)
         self._phase([(choose_dt, 1, [self.speed_max, used_slots(self), self.time_arr, self.target_arr,
                                      wp.float64(prm.cfl * self.time_scale), wp.float64(prm.max_dt),
-                                     self.dt_arr, self.step_count])], side=True)  # CUDA: see SinglePhaseSolver
+                                     self.dt_arr, self.step_count])], side=True)
         stages = RK_STAGES[self.integrator]
         plan = [(0, 0, 1), (1, 0, 0)] if self.integrator == "rk2" else [(0, 0, 1), (1, 0, 2), (2, 0, 0)]
         bands = self._bands(r0, r1, c0, c1)
