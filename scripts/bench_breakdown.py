@@ -172,11 +172,17 @@ def main(argv=None) -> list[dict]:
                 rows.append(row)
                 print(f"    {name:>18} {seconds * 1e3:9.3f} ms  {100 * seconds / total:5.1f} %{extra}")
     if args.csv:
-        with open(args.csv, "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=list(rows[0]))
-            w.writeheader()
-            w.writerows(rows)
+        write_csv(rows, args.csv)
     return rows
+
+
+def write_csv(rows: list[dict], path) -> None:
+    """``rows`` as CSV; the header is the union of their keys in order of appearance (on CUDA the
+    in-graph rows have no register columns), a missing value an empty field."""
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(dict.fromkeys(k for row in rows for k in row)))
+        w.writeheader()
+        w.writerows(rows)
 
 
 if __name__ == "__main__":

@@ -42,6 +42,22 @@ def test_bench_breakdown_quick_times_every_kernel_of_a_step(tmp_path):
     assert (tmp_path / "b.csv").read_text().count("\n") == len(rows) + 1
 
 
+def test_bench_breakdown_csv_holds_rows_with_different_columns(tmp_path):
+    """On CUDA with --graph the in-graph rows lack the register columns of the kernel rows: the
+    CSV's header is the union of the columns, and every row is written (a header taken from the
+    first row alone raised ValueError on the GPU machine)."""
+    import csv
+
+    rows = [{"kernel": "graph:step", "ms_per_step": 0.05},
+            {"kernel": "update", "ms_per_step": 0.3, "registers": 255, "local_bytes": 24}]
+    _script("bench_breakdown").write_csv(rows, tmp_path / "b.csv")
+    with open(tmp_path / "b.csv", newline="") as f:
+        read = list(csv.DictReader(f))
+    assert list(read[0]) == ["kernel", "ms_per_step", "registers", "local_bytes"]
+    assert [r["kernel"] for r in read] == ["graph:step", "update"]
+    assert read[0]["registers"] == "" and read[1]["registers"] == "255"
+
+
 def test_bench_scenes_quick_runs_the_chute_with_the_full_model(tmp_path):
     """The curved chute (full model) for 0.1 s: steps taken, mass conserved to float32 round-off."""
     rows = _script("bench_scenes").main(["--quick", "--scenes", "chute", "--json", str(tmp_path / "s.json")])
