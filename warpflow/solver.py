@@ -180,10 +180,10 @@ def reset_work_arrays(solver) -> None:
     new solver has them: the other Runge-Kutta buffers and their flags zero, the faces and the
     per-stage primitives zero, the draining factors one (the two-phase solver's primitives are
     recomputed from every buffer afterwards, `_refresh_primitives`). `set_state` and `restore`
-    call it, so a solver rewound in place continues exactly as a new one given the same state. Without it, the
-    cells just outside the active region (which its stencils read) kept what later steps had left
-    in the other buffers, and a full-model run rewound to step 40 after step 440 moved mass at its
-    front differently from a fresh solver (up to 1e-4 in a step)."""
+    call it, so a solver rewound in place continues exactly as a new one given the same state.
+    Without it, the cells just outside the active region (which its stencils read) kept what
+    later steps had left in the other buffers, and a full-model run rewound to step 40 after
+    step 440 moved mass at its front differently from a fresh solver (up to 1e-4 in a step)."""
     for buf in solver._buffers[1:]:
         for arr in (buf.values() if isinstance(buf, dict) else (buf,)):
             arr.zero_()
